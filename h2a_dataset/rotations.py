@@ -133,10 +133,13 @@ def quat_rotate(q_a_from_b, v_b) -> np.ndarray:
 
 
 def quat_angle_rad(q1, q2) -> np.ndarray:
-    """Geodesic angle between two rotations, 2·arccos|<q1, q2>| in [0, π]."""
-    q1, q2 = quat_normalize(q1), quat_normalize(q2)
-    d = np.abs(np.sum(q1 * q2, axis=-1))
-    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+    """Geodesic angle between two rotations, 2·arccos|<q1, q2>| in [0, π].
+
+    Evaluated as 2·atan2(|vec(q1* ⊗ q2)|, |w|), which equals the arccos form but keeps full
+    precision for tiny angles, where arccos near 1 loses half the digits.
+    """
+    d = quat_multiply(quat_conjugate(quat_normalize(q1)), quat_normalize(q2))
+    return 2.0 * np.arctan2(np.linalg.norm(d[..., 1:], axis=-1), np.abs(d[..., 0]))
 
 
 def axis_angle_to_quat(axis, angle_rad) -> np.ndarray:

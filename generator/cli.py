@@ -1,0 +1,172 @@
+"""The `h2a` command line. Subcommands import their modules lazily so `h2a plan` never
+loads Blender and `h2a score` never loads the generator's heavy parts."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _config_from_args(args):
+    from .config import load_config
+
+    return load_config(args.config or args.preset)
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--preset", default="mini", help="preset name (mini, paper) [mini]")
+    g.add_argument("--config", help="path to a TOML config (overrides --preset)")
+
+
+def cmd_plan(args) -> int:
+    from .plan import plan_frames, summarize
+
+    cfg = _config_from_args(args)
+    import pyarrow.parquet as pq
+
+    table = plan_frames(cfg, progress=args.verbose)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    pq.write_table(table, tmp)
+    tmp.replace(out)
+    print(f"preset {cfg.name}: wrote the plan to {out}")
+    print(summarize(table))
+    return 0
+
+
+def cmd_generate(args) -> int:
+    from .generate import generate
+
+    cfg = _config_from_args(args)
+    generate(cfg, Path(args.out), shard=args.shard, num_shards=args.num_shards, workers=args.workers,
+             overwrite=args.overwrite, progress=not args.quiet)
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .generate import generate
+
+    cfg = _config_from_args(args)
+    out = Path(args.out)
+    generate(cfg, out, progress=True)
+    from h2a_dataset.validate import validate_dataset
+
+    problems = validate_dataset(out)
+    print(f"validate {out}: {'OK' if not problems else str(len(problems)) + ' problem(s)'}")
+    for p in problems[:20]:
+        print("  " + p)
+    return 1 if problems else 0
+
+
+def cmd_validate(args) -> int:
+    from h2a_dataset.validate import validate_dataset
+
+    problems = validate_dataset(Path(args.dir), check_images=not args.no_images)
+    if problems:
+        print(f"{args.dir}: {len(problems)} problem(s)")
+        for p in problems:
+            print("  " + p)
+        return 1
+    print(f"{args.dir}: OK")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from h2a_dataset import export
+
+    fn = {"speedplus": export.export_speedplus, "bop": export.export_bop}[args.format]
+    out = fn(Path(args.dir), Path(args.out), config=args.config_name)
+    print(f"wrote {args.format} export to {out}")
+    return 0
+
+
+def _passthrough(module: str, func: str):
+    def run(args) -> int:
+        import importlib
+
+        return importlib.import_module(module).__dict__[func](args.rest)
+
+    return run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="h2a", description="H-IIA upper-stage pose dataset: plan, render, score")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("plan", help="simulate a preset and write its frame table (no rendering)")
+    _add_config_args(p)
+    p.add_argument("--out", required=True, help="output .parquet")
+    p.add_argument("-v", "--verbose", action="store_true")
+    p.set_defaults(func=cmd_plan)
+
+    for name, helptext in (("generate", "render a preset into a Hub-ready dataset folder"),
+                           ("demo", "the README's main job: generate the preset, then validate it")):
+        p = sub.add_parser(name, help=helptext)
+        _add_config_args(p)
+        p.add_argument("--out", default="h2a", help="dataset folder [./h2a]")
+        if name == "generate":
+            p.add_argument("--shard", type=int, help="render only this shard index (job arrays)")
+            p.add_argument("--num-shards", type=int, help="with --shard: the total expected (checked)")
+            p.add_argument("--workers", type=int, default=1, help="local render processes [1]")
+            p.add_argument("--overwrite", action="store_true", help="replace a dataset made from another config")
+            p.add_argument("-q", "--quiet", action="store_true")
+            p.set_defaults(func=cmd_generate)
+        else:
+            p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("validate", help="check a dataset folder: schema, checksums, counts, images, labels")
+    p.add_argument("dir")
+    p.add_argument("--no-images", action="store_true", help="skip decoding every image")
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("export", help="export a dataset folder to SPEED+ or BOP layout")
+    p.add_argument("format", choices=["speedplus", "bop"])
+    p.add_argument("dir")
+    p.add_argument("--out", required=True)
+    p.add_argument("--config-name", default=None, help="only this config (default: all)")
+    p.set_defaults(func=cmd_export)
+
+    for name, module, func, helptext in (
+        ("compare-histograms", "h2a_dataset.histograms", "compare_histograms_main", "Table 1: Bhattacharyya distances"),
+        ("score", "h2a_dataset.scoring", "score_main", "score a submission against held-out labels"),
+        ("leaderboard", "h2a_dataset.leaderboard", "leaderboard_main", "add to / render the leaderboard"),
+        ("motion", "h2a_dataset.motion", "motion_main", "rate / sinusoid / Kalman fits under a downlink budget"),
+        ("train", "h2a_dataset.train", "train_main", "train the baseline pose network"),
+        ("evaluate", "h2a_dataset.train", "evaluate_main", "evaluate a checkpoint: predictions, Table 3, plots"),
+        ("quantize", "h2a_dataset.quantize", "quantize_main", "INQ to 4 or 2 bits, packed model file"),
+    ):
+        p = sub.add_parser(name, help=helptext, add_help=False)
+        p.add_argument("rest", nargs=argparse.REMAINDER)
+        p.set_defaults(func=_passthrough(module, func))
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .config import ConfigError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as exc:
+        print(f"h2a: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        if exc.name == "bpy":
+            print("h2a: error: rendering needs Blender's Python module: pip install 'h2a-dataset[render]' "
+                  "(bpy==5.0.1, Python 3.11)", file=sys.stderr)
+            return 2
+        if exc.name and exc.name.startswith("h2a_dataset."):
+            print(f"h2a: error: '{args.command}' is not available in this build ({exc.name} missing)", file=sys.stderr)
+            return 2
+        raise
+    except KeyboardInterrupt:
+        print("h2a: interrupted; complete shards are kept and a rerun resumes", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
