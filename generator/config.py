@@ -107,7 +107,7 @@ class CameraConfig:
     width: int = 64
     height: int = 64
     fov_deg: float = 20.0
-    approach_axis_hill: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    approach_axis_hill: tuple[float, float, float] = (0.0, 1.0, 0.0)
     hold_distance_m: float = 50.0
     range_amplitude_m: float = 8.0
     range_period_s: float = 2900.0

@@ -125,3 +125,54 @@ def keypoints_json() -> str:
         "names": list(KEYPOINT_NAMES),
         "points_m": KEYPOINTS.round(6).tolist(),
     }, indent=2)
+
+
+def lathe_mesh(profile_body: np.ndarray, n_azimuth: int = 48) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices [R*A, 3] and quad faces [(R-1)*A, 4] of a surface of revolution about +z."""
+    az = np.linspace(0, 2 * np.pi, n_azimuth, endpoint=False)
+    z, r = profile_body[:, 0], profile_body[:, 1]
+    verts = np.stack([np.outer(r, np.cos(az)).ravel(), np.outer(r, np.sin(az)).ravel(),
+                      np.repeat(z, n_azimuth)], axis=1)
+    ring = np.arange(n_azimuth)
+    faces = [np.stack([i * n_azimuth + ring, i * n_azimuth + (ring + 1) % n_azimuth,
+                       (i + 1) * n_azimuth + (ring + 1) % n_azimuth, (i + 1) * n_azimuth + ring], axis=1)
+             for i in range(len(z) - 1)]
+    return verts, np.concatenate(faces)
+
+
+def tape_mesh(tape: dict, n_along: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    """A thin curved strip on the tank at the tape's azimuth (body frame)."""
+    half = tape["width_m"] / (2 * tape["radius_m"])
+    z = np.linspace(*tape["z_range"], n_along) - Z_COM_FROM_AFT_M
+    verts = []
+    for a in (tape["azimuth_rad"] - half, tape["azimuth_rad"] + half):
+        verts.append(np.stack([np.full(n_along, tape["radius_m"] * np.cos(a)),
+                               np.full(n_along, tape["radius_m"] * np.sin(a)), z], axis=1))
+    verts = np.concatenate(verts)
+    i = np.arange(n_along - 1)
+    faces = np.stack([i, i + 1, n_along + i + 1, n_along + i], axis=1)
+    return verts, faces
+
+
+def model_meshes(n_azimuth: int = 48) -> list[tuple[str, str, np.ndarray, np.ndarray]]:
+    """(name, material, vertices, faces) of every part, tapes included, in the body frame."""
+    out = [(p.name, p.material, *lathe_mesh(p.profile_body(), n_azimuth)) for p in PARTS]
+    out += [(t["name"], "tape", *tape_mesh(t)) for t in TAPES]
+    return out
+
+
+def write_ply(path, n_azimuth: int = 48) -> None:
+    """The whole model as one ASCII PLY (metres, body frame), triangulated."""
+    verts, faces, offset = [], [], 0
+    for _, _, v, f in model_meshes(n_azimuth):
+        verts.append(v)
+        faces.append(np.concatenate([f[:, [0, 1, 2]], f[:, [0, 2, 3]]]) + offset)
+        offset += len(v)
+    v = np.concatenate(verts)
+    f = np.concatenate(faces)
+    with open(path, "w") as fh:
+        fh.write("ply\nformat ascii 1.0\ncomment h2a H-IIA second stage, body frame, metres\n")
+        fh.write(f"element vertex {len(v)}\nproperty float x\nproperty float y\nproperty float z\n")
+        fh.write(f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n")
+        np.savetxt(fh, v, fmt="%.6f")
+        np.savetxt(fh, np.concatenate([np.full((len(f), 1), 3), f], axis=1), fmt="%d")
