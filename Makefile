@@ -23,7 +23,7 @@ demo: $(STAMP)
 	$(BIN)/h2a demo --preset $(PRESET) --out $(OUT)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -p no:cacheprovider
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -116,6 +116,7 @@ class H2AScene:
         scene.render.resolution_percentage = 100
         scene.render.pixel_aspect_x = scene.render.pixel_aspect_y = 1.0
         scene.render.film_transparent = True
+        scene.render.dither_intensity = 0.0  # no noise added on 8-bit quantisation: black stays 0
         scene.render.image_settings.file_format = "PNG"
         scene.render.image_settings.color_mode = "RGBA"
         scene.render.image_settings.color_depth = "8"
@@ -235,11 +236,11 @@ class H2AScene:
         self.sun.matrix_world = _matrix4_from(_frame_with_z(sun_dir), np.zeros(3))
         self.sun.data.energy = 0.0 if row["in_eclipse"] else self.render_cfg.sun_irradiance_w_m2
         self.scene.cycles.seed = int(row["render_seed"])
-        self.bpy.context.view_layer.update()
         self.check(row)
 
     def read_back(self) -> dict[str, np.ndarray]:
         """What Blender will render: the target pose in OpenCV camera coordinates, sun direction."""
+        self.bpy.context.view_layer.update()  # matrix_world is stale until the depsgraph updates
         m_cam = np.array(self.camera.matrix_world)
         r_world_from_cv = m_cam[:3, :3] @ _CV_TO_BLENDER
         m_t = np.array(self.target.matrix_world)
