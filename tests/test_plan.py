@@ -74,7 +74,8 @@ def test_flatspin_angle_advances_at_one_degree_per_second(table):
     step = np.diff(d.theta_in_deg.values)
     step = (step + 90) % 180 - 90
     dt = np.diff(d.time_s.values)
-    np.testing.assert_allclose(np.median(step / dt), 1.0, atol=0.05)  # pointing jitter perturbs single steps
+    # the sign depends on the side the camera looks from; pointing jitter perturbs single steps
+    np.testing.assert_allclose(abs(np.median(step / dt)), 1.0, atol=0.05)
 
 
 def test_eclipse_skip_drops_dark_frames(mini):
