@@ -306,7 +306,16 @@ def _time_scaled_sub(labels, scale):
     return pose_sub(labels, q=q)
 
 
-def test_motion_rate_and_frequency_errors(labels):
+@pytest.fixture(params=["default", "fallback"])
+def motion_backend(request, monkeypatch):
+    """h2a_dataset.motion when it exists, and the scorer's private fallback in any case."""
+    if request.param == "fallback":
+        monkeypatch.setattr(S, "_motion_backend",
+                            lambda: (S._fallback_fit_rate, S._fallback_fit_sinusoid, "fallback"))
+    return request.param
+
+
+def test_motion_rate_and_frequency_errors(labels, motion_backend):
     r = S.score(_time_scaled_sub(labels, 1.1), labels)
     seqs = r["per_sequence"]
     fa = seqs["flatspin_a-C"]
@@ -325,11 +334,22 @@ def test_motion_rate_and_frequency_errors(labels):
     assert r["per_config"]["conic"]["motion_error_mean"] == pytest.approx(co["motion_error"])
     assert r["overall"]["motion_error_mean"] == pytest.approx(
         np.mean([s["motion_error"] for s in seqs.values()]))
+    if motion_backend == "fallback":
+        assert r["meta"]["motion_fit"] == "fallback"
 
 
-def test_motion_reversed_rate_is_error_two(labels):
+def test_motion_reversed_rate_is_error_two(labels, motion_backend):
     sub = _time_scaled_sub(labels, -1.0)
     assert S.score(sub, labels)["per_sequence"]["flatspin_a-C"]["motion_error"] == pytest.approx(2.0, rel=1e-6)
+
+
+def test_motion_constant_prediction_scores_one(labels, motion_backend):
+    sub = angles_sub(labels)
+    sub["theta_in_deg"], sub["theta_out_deg"] = 10.0, -5.0
+    r = S.score(sub, labels)
+    for seq in r["per_sequence"].values():
+        assert seq["motion_error"] == pytest.approx(1.0, abs=1e-9)
+    assert "frequency 0" in r["per_sequence"]["conic-C"]["angles"][r["per_sequence"]["conic-C"]["dominant_angle"]]["note"]
 
 
 def test_fallback_fits():
@@ -657,3 +677,43 @@ def test_fuzz_near_valid(small_labels, data):
         except Exception:  # noqa: BLE001 - pyarrow cannot store every mixed object column
             return
         _fuzz_score(buf.getvalue(), small_labels)
+
+
+def test_docs_examples_are_valid_submissions():
+    """The CSV examples of docs/scoring.md parse, validate and match the synthetic truth."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "scoring.md").read_text()
+    blocks = re.findall(r"```csv\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 2
+    frames = make_frames(n=2)
+    for block in blocks:
+        sub = S.read_submission(block.encode())
+        lab = frames[frames["frame_id"].isin(sub["frame_id"])].reset_index(drop=True)
+        assert len(lab) == len(sub) == 2
+        r = S.score(block.encode(), lab)
+        assert r["overall"]["axis_error_deg_mean"] < 1e-4
+        assert r["overall"]["spec_score"] < 1e-3
+
+
+def test_with_a_planned_frame_table(tiny_cfg, tmp_path):
+    """write_labels / strip_labels / score on the generator's own (planned) test split."""
+    import pyarrow.compute as pc
+
+    from generator.plan import plan_frames
+
+    table = plan_frames(tiny_cfg)
+    test = table.filter(pc.equal(table.column("split"), "test"))
+    path = S.write_labels(test, tmp_path / "labels" / "test.parquet")
+    assert pq.read_schema(path).names == list(S.LABEL_COLUMNS)
+    public = S.strip_labels(test)
+    assert public.num_rows == test.num_rows and not set(S.HIDDEN_COLUMNS) & set(public.column_names)
+    lab = S.load_labels(path)
+    r = S.score(pose_sub(lab), path)
+    assert r["overall"]["spec_score"] == 0.0 and r["overall"]["n_frames"] == test.num_rows
+    assert set(r["per_config"]) == set(test.column("tumble").to_pylist())
+    assert all(s["motion_error"] == pytest.approx(0.0, abs=1e-9) for s in r["per_sequence"].values())
+    r = S.score(pose_sub(lab, q=body_rot(lab, [0.0, 1.0, 0.0], 1.0)), path)
+    assert r["overall"]["axis_error_deg_mean"] == pytest.approx(1.0, abs=1e-9)
+    assert len(r["meta"]["labels_sha256"]) == 64
