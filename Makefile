@@ -23,6 +23,8 @@ demo: $(STAMP)
 	$(BIN)/h2a demo --preset $(PRESET) --out $(OUT)
 
 test: $(STAMP)
+	# the leaderboard test renders its page in Debian's headless Chromium (installed if missing, as root)
+	bash scripts/ensure_chromium.sh
 	$(BIN)/python -m pytest -q -p no:cacheprovider
 
 clean:

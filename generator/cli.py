@@ -3,6 +3,7 @@ loads Blender and `h2a score` never loads the generator's heavy parts."""
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -84,6 +85,25 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_labels(args) -> int:
+    """Write the scorer's labels file for one split of a dataset folder (default: test)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from h2a_dataset.scoring import write_labels
+
+    root = Path(args.dir)
+    manifest = json.loads((root / "manifest.json").read_text())
+    parts = [pq.read_table(root / r["path"]).drop_columns(["image", "mask"])
+             for r in manifest["shards"] if r["split"] == args.split]
+    if not parts:
+        print(f"h2a: error: {root} has no '{args.split}' shards", file=sys.stderr)
+        return 2
+    path = write_labels(pa.concat_tables(parts), Path(args.out))
+    print(f"wrote {sum(p.num_rows for p in parts)} {args.split} labels to {path}")
+    return 0
+
+
 def _passthrough(module: str, func: str):
     def run(args) -> int:
         import importlib
@@ -123,6 +143,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-images", action="store_true", help="skip decoding every image")
     p.set_defaults(func=cmd_validate)
 
+    p = sub.add_parser("labels", help="write the held-out labels file of a split, for `h2a score`")
+    p.add_argument("dir")
+    p.add_argument("--split", default="test", choices=["train", "validation", "test"])
+    p.add_argument("--out", required=True, help="labels .parquet")
+    p.set_defaults(func=cmd_labels)
+
     p = sub.add_parser("export", help="export a dataset folder to SPEED+ or BOP layout")
     p.add_argument("format", choices=["speedplus", "bop"])
     p.add_argument("dir")
@@ -130,7 +156,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config-name", default=None, help="only this config (default: all)")
     p.set_defaults(func=cmd_export)
 
-    for name, module, func, helptext in (
+    for name, (module, func, helptext) in PASSTHROUGH.items():
+        p = sub.add_parser(name, help=helptext, add_help=False)
+        p.add_argument("rest", nargs=argparse.REMAINDER)
+        p.set_defaults(func=_passthrough(module, func))
+    return ap
+
+
+#: Subcommands with their own argument parsers; argv after the name is handed over verbatim.
+PASSTHROUGH = {
+    name: (module, func, helptext) for name, module, func, helptext in (
         ("compare-histograms", "h2a_dataset.histograms", "compare_histograms_main", "Table 1: Bhattacharyya distances"),
         ("score", "h2a_dataset.scoring", "score_main", "score a submission against held-out labels"),
         ("leaderboard", "h2a_dataset.leaderboard", "leaderboard_main", "add to / render the leaderboard"),
@@ -138,17 +173,21 @@ def build_parser() -> argparse.ArgumentParser:
         ("train", "h2a_dataset.train", "train_main", "train the baseline pose network"),
         ("evaluate", "h2a_dataset.train", "evaluate_main", "evaluate a checkpoint: predictions, Table 3, plots"),
         ("quantize", "h2a_dataset.quantize", "quantize_main", "INQ to 4 or 2 bits, packed model file"),
-    ):
-        p = sub.add_parser(name, help=helptext, add_help=False)
-        p.add_argument("rest", nargs=argparse.REMAINDER)
-        p.set_defaults(func=_passthrough(module, func))
-    return ap
+    )
+}
 
 
 def main(argv: list[str] | None = None) -> int:
     from .config import ConfigError
 
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in PASSTHROUGH:
+        # argparse's REMAINDER drops leading options (`h2a score --help`); hand over directly.
+        import argparse as _ap
+
+        args = _ap.Namespace(command=argv[0], rest=argv[1:], func=_passthrough(*PASSTHROUGH[argv[0]][:2]))
+    else:
+        args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except ConfigError as exc:
