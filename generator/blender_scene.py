@@ -234,7 +234,9 @@ class H2AScene:
         sun_dir = np.asarray(row["sun_dir_cam"], dtype=np.float64)
         # A Blender sun emits along its local −z, so +z points back at the sun.
         self.sun.matrix_world = _matrix4_from(_frame_with_z(sun_dir), np.zeros(3))
-        self.sun.data.energy = 0.0 if row["in_eclipse"] else self.render_cfg.sun_irradiance_w_m2
+        energy = 0.0 if row["in_eclipse"] else self.render_cfg.sun_irradiance_w_m2
+        if self.sun.data.energy != energy:  # touching light data forces Cycles to resync the scene
+            self.sun.data.energy = energy
         self.scene.cycles.seed = int(row["render_seed"])
         self.check(row)
 
