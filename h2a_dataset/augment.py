@@ -21,11 +21,13 @@ tensors (uint8 or float) or PIL ``L``/``RGB`` images, C in {1, 3}; the result ha
 dtype, layout and range. Internally a pipeline call converts once to float32 HxWxC in [0, 1].
 
 Speed (docs/augment.md, scripts/bench_augment.py): the pipeline should cost no more than
-decoding the same PNG. Two book-keeping tricks make that possible without changing results:
+decoding the same PNG. Book-keeping makes that possible without changing results:
 
 * ``Work.support``: a rectangle outside which every pixel is exactly 0. Renders are a small
   bright object on black space; after :class:`Contrast` the blur, bloom and noise only need to
   touch that rectangle (blur of zeros is zero; speckle is multiplicative, 0 * n = 0).
+  Artefacts far from the target become separate rectangles (``Work.islands``) rather than
+  stretching it.
 * deferred clipping / offset: speckle can exceed 1 and the sensor-saturation offset is global;
   both are folded into the single final conversion (``cv2.convertScaleAbs`` for uint8), instead
   of full-image passes of their own. A transform that reads pixels after them flushes first.
@@ -45,6 +47,8 @@ from PIL import Image as _PILImage
 __all__ = [
     "HOLD_POINT_M",
     "REFERENCE_WIDTH_PX",
+    "MIN_SIGMA_PX",
+    "ISLAND_MIN_PIXELS",
     "Work",
     "Transform",
     "Contrast",
@@ -68,6 +72,14 @@ __all__ = [
 HOLD_POINT_M = 50.0
 #: Image width (px) at which the pixel-valued defaults apply (the paper preset renders 512 px).
 REFERENCE_WIDTH_PX = 512
+#: Images smaller than this keep artefacts in the one support rectangle: below ~180x180 the
+#: extra per-rectangle OpenCV calls cost more than the black pixels they would skip.
+ISLAND_MIN_PIXELS = 1 << 15
+#: Blurs narrower than this are skipped as no-ops: below sigma = 0.26 px a sampled Gaussian's
+#: neighbour weight exp(-1/(2 sigma^2)) is < 0.061 %, so a 2-D blur moves a pixel by at most
+#: 0.25 % of the local contrast (one 8-bit level at an isolated maximum, none in smooth
+#: areas). A 128 px image at the 50 m hold point has a 0.25 px defocus.
+MIN_SIGMA_PX = 0.26
 
 _U8_TO_F = np.float32(1.0 / 255.0)
 _U8_LUT = (np.arange(256, dtype=np.uint8) * _U8_TO_F).astype(np.float32)
@@ -206,14 +218,26 @@ def _grow(r: Rect, dy: int, dx: int, h: int, w: int) -> Rect:
     return (max(r[0] - dy, 0), min(r[1] + dy, h), max(r[2] - dx, 0), min(r[3] + dx, w))
 
 
+def _meets(a: Rect, b: Rect) -> bool:
+    return a[0] < b[1] and b[0] < a[1] and a[2] < b[3] and b[2] < a[3]
+
+
+def _clip(r: Rect, h: int, w: int) -> Rect | None:
+    r = (max(r[0], 0), min(r[1], h), max(r[2], 0), min(r[3], w))
+    return r if r[0] < r[1] and r[2] < r[3] else None
+
+
 class Work:
     """The image being augmented, plus book-keeping shared by the transforms of one call.
 
-    ``img``        float32 HxWxC, C-contiguous. Only the ``support`` rectangle holds valid
-                   pixels; everything outside it is *logically* 0 but may physically hold stale
-                   memory (the buffer is ``np.empty``: zeroing a 512x512x3 float image every
-                   call would cost as much as a third of the whole pipeline).
-    ``support``    (y0, y1, x0, x1) half-open, or None when the whole image is 0
+    ``img``        float32 HxWxC, C-contiguous. Only the ``support`` rectangle and the
+                   ``islands`` hold valid pixels; everything else is *logically* 0 but may
+                   physically hold stale memory (the buffer is ``np.empty``: zeroing a 512x512x3
+                   float image every call would cost a sixth of the whole pipeline).
+    ``support``    (y0, y1, x0, x1) half-open, or None when it is empty
+    ``islands``    further valid rectangles, disjoint from the support and each other: the
+                   random artefacts far from the target, kept apart so that the pointwise
+                   steps after them (speckle, output) do not process the black between
     ``offset``     pending global additive offset (sensor saturation), applied with the clip
     ``over_one``   pending clip at 1 (speckle may exceed 1)
     ``rng``        the call's numpy Generator (None for deterministic pipelines)
@@ -221,18 +245,20 @@ class Work:
     ``track``      False disables support tracking (every pixel is processed; for testing)
 
     Rules for a transform: call :meth:`settle` before reading pixels (applies a pending offset
-    or clip); read and write only inside ``support``; call :meth:`grow` with any rectangle
-    before writing outside the support (it zeroes the newly covered area); call
-    :meth:`shrink` when a step provably zeroed everything outside a smaller rectangle.
-    :meth:`pixels` returns the full, valid image for code that needs all of it.
+    or clip and merges the islands into the support, unless the transform handles islands);
+    read and write only inside the valid rectangles; call :meth:`grow` with any rectangle
+    before writing outside them (it zeroes the newly covered area); call :meth:`shrink` when a
+    step provably zeroed everything outside a smaller rectangle. :meth:`pixels` returns the
+    full, valid image for code that needs all of it.
     """
 
-    __slots__ = ("img", "support", "offset", "over_one", "rng", "distance_m", "track")
+    __slots__ = ("img", "support", "islands", "offset", "over_one", "rng", "distance_m", "track")
 
     def __init__(self, img: np.ndarray, support: Rect | None, rng, distance_m: float,
                  track: bool = True):
         self.img = img
         self.support = support
+        self.islands: list = []
         self.offset = 0.0
         self.over_one = False
         self.rng = rng
@@ -259,51 +285,111 @@ class Work:
     def region(self, r: Rect) -> np.ndarray:
         return self.img[r[0]:r[1], r[2]:r[3]]
 
+    def rects(self) -> list:
+        """All valid rectangles: the support (if any) first, then the islands."""
+        return ([self.support] if self.support is not None else []) + self.islands
+
     def grow(self, r: Rect | None) -> None:
-        """Extend the support to cover ``r`` (clipped to the image), zeroing what it adds."""
+        """Extend the support to cover ``r`` (clipped to the image), zeroing what it adds.
+
+        Islands the grown support reaches are absorbed (their pixels are kept).
+        """
+        if r is None:
+            return
+        r = _clip(r, *self.img.shape[:2])
+        if r is None:
+            return
+        ry0, ry1, rx0, rx1 = r
+        img = self.img
+        old = self.support
+        if old is not None:
+            oy0, oy1, ox0, ox1 = old
+            if ry0 >= oy0 and ry1 <= oy1 and rx0 >= ox0 and rx1 <= ox1:
+                return
+            new = (min(oy0, ry0), max(oy1, ry1), min(ox0, rx0), max(ox1, rx1))
+        else:
+            new = r
+        kept = []
+        while self.islands:            # absorbing an island can widen the box further
+            hit = [q for q in self.islands if _meets(q, new)]
+            if not hit:
+                break
+            for q in hit:
+                self.islands.remove(q)
+                kept.append((q, self.region(q).copy()))
+                new = _union(new, q)
+        y0, y1, x0, x1 = new
+        if old is None:
+            img[y0:y1, x0:x1] = 0.0
+        else:
+            # zero the bands the bounding box adds around the old rectangle
+            if y0 < oy0:
+                img[y0:oy0, x0:x1] = 0.0
+            if oy1 < y1:
+                img[oy1:y1, x0:x1] = 0.0
+            if x0 < ox0:
+                img[oy0:oy1, x0:ox0] = 0.0
+            if ox1 < x1:
+                img[oy0:oy1, ox1:x1] = 0.0
+        for q, data in kept:
+            self.region(q)[...] = data
+        self.support = new
+
+    def add_island(self, r: Rect | None) -> None:
+        """Make ``r`` valid (zeroed) as a separate island, or grow the support if they meet."""
+        if r is None:
+            return
+        r = _clip(r, *self.img.shape[:2])
         if r is None:
             return
         h, w = self.img.shape[:2]
-        ry0, ry1, rx0, rx1 = r
-        ry0, ry1, rx0, rx1 = max(ry0, 0), min(ry1, h), max(rx0, 0), min(rx1, w)
-        if ry0 >= ry1 or rx0 >= rx1:
+        if (not self.track or self.support is None or h * w < ISLAND_MIN_PIXELS
+                or _meets(r, self.support)):
+            self.grow(r)
             return
-        img = self.img
-        old = self.support
-        if old is None:
-            img[ry0:ry1, rx0:rx1] = 0.0
-            self.support = (ry0, ry1, rx0, rx1)
+        kept = []
+        while True:
+            hit = [q for q in self.islands if _meets(q, r)]
+            if not hit:
+                break
+            for q in hit:
+                self.islands.remove(q)
+                kept.append((q, self.region(q).copy()))
+                r = _union(r, q)
+        if _meets(r, self.support):
+            self.islands.extend(q for q, _ in kept)   # put back; grow() absorbs them all
+            self.grow(r)
             return
-        oy0, oy1, ox0, ox1 = old
-        if ry0 >= oy0 and ry1 <= oy1 and rx0 >= ox0 and rx1 <= ox1:
-            return
-        y0, y1, x0, x1 = min(oy0, ry0), max(oy1, ry1), min(ox0, rx0), max(ox1, rx1)
-        # zero the bands the bounding box adds around the old rectangle
-        if y0 < oy0:
-            img[y0:oy0, x0:x1] = 0.0
-        if oy1 < y1:
-            img[oy1:y1, x0:x1] = 0.0
-        if x0 < ox0:
-            img[oy0:oy1, x0:ox0] = 0.0
-        if ox1 < x1:
-            img[oy0:oy1, ox1:x1] = 0.0
-        self.support = (y0, y1, x0, x1)
+        self.region(r)[...] = 0.0
+        for q, data in kept:
+            self.region(q)[...] = data
+        self.islands.append(r)
+
+    def consolidate(self) -> None:
+        """Merge the islands into the support rectangle."""
+        for q in list(self.islands):
+            self.grow(q)
 
     def shrink(self, r: Rect | None) -> None:
         """Declare that everything outside ``r`` (within the support) is now exactly 0."""
-        if self.track:
+        if self.track and not self.islands:
             self.support = r
 
-    def settle(self) -> np.ndarray:
-        """Apply a pending offset (over the whole image) and pending clip; return ``img``."""
+    def settle(self, islands: bool = False) -> np.ndarray:
+        """Apply a pending offset (over the whole image) and pending clip; return ``img``.
+
+        ``islands=False`` (what a transform that only knows ``support`` wants) first merges
+        the islands into the support.
+        """
+        if self.islands and not islands:
+            self.consolidate()
         if self.offset:
             self.grow(self.full())
             np.add(self.img, np.float32(self.offset), out=self.img)
             self.offset = 0.0
             self.over_one = True
         if self.over_one:
-            if self.support is not None:
-                y0, y1, x0, x1 = self.support
+            for y0, y1, x0, x1 in self.rects():
                 flat = self.img[y0:y1, x0:x1].reshape(y1 - y0, -1)
                 cv2.threshold(flat, 1.0, 1.0, cv2.THRESH_TRUNC, dst=flat)
             self.over_one = False
@@ -407,7 +493,7 @@ class GaussianBlur(Transform):
     def apply(self, work: Work) -> None:
         sigma = self.sigma_px(work.distance_m, work.width)
         work.settle()
-        if sigma < 1e-3 or work.support is None:
+        if sigma < MIN_SIGMA_PX or work.support is None:
             return
         k = gaussian_kernel_size(sigma)
         # Zeros blur to zeros: blur only the support grown by the kernel radius. The grown rim
@@ -417,9 +503,6 @@ class GaussianBlur(Transform):
         view = _cv(work.region(r))
         cv2.GaussianBlur(view, (k, k), sigma, dst=view, sigmaY=sigma,
                          borderType=cv2.BORDER_REPLICATE)
-
-
-_ONE_TAP = np.ones((1, 1), np.float32)
 
 
 @dataclass(frozen=True)
@@ -454,7 +537,7 @@ class ColumnBloom(Transform):
     def apply(self, work: Work) -> None:
         sigma = self.sigma_px(work.distance_m, work.width)
         img = work.settle()
-        if sigma < 1e-3 or work.support is None:
+        if sigma < MIN_SIGMA_PX or work.support is None:
             return
         y0, y1, x0, x1 = work.support
         c = work.channels
@@ -465,18 +548,21 @@ class ColumnBloom(Transform):
         k = gaussian_kernel_size(sigma)
         rows = _grow(b, k // 2, 0, work.height, work.width)
         work.grow(rows)
-        src = img[b[0]:b[1], b[2]:b[3]].reshape(b[1] - b[0], -1)
-        bright = cv2.threshold(src, self._t, 0.0, cv2.THRESH_TOZERO)[1]
-        np.subtract(src, bright, out=src)
-        # Zero-padded rows so the spread can leave the bright rows; filtering the (h, w*C)
-        # view with a 1-tap horizontal kernel mixes nothing across columns or channels.
-        pad = cv2.copyMakeBorder(bright, b[0] - rows[0], rows[1] - b[1], 0, 0,
-                                 cv2.BORDER_CONSTANT, value=0.0)
-        spread = cv2.sepFilter2D(pad, -1, _ONE_TAP, cv2.getGaussianKernel(k, sigma, cv2.CV_32F),
+        # The bright part B lives inside b, so thresholding the taller block (b plus the
+        # kernel radius above and below) gives B already zero-padded for the spread; then
+        # I - B in place (TOZERO_INV keeps exactly the values <= threshold).
+        block = img[rows[0]:rows[1], b[2]:b[3]].reshape(rows[1] - rows[0], -1)
+        bright = cv2.threshold(block, self._t, 0.0, cv2.THRESH_TOZERO)[1]
+        cv2.threshold(block, self._t, 0.0, cv2.THRESH_TOZERO_INV, dst=block)
+        # Filtering the (h, w*C) view with a 1-tap horizontal kernel mixes nothing across
+        # columns or channels; the zero border drops charge past the sensor's top/bottom.
+        spread = cv2.sepFilter2D(bright, -1, _ONE_TAP, cv2.getGaussianKernel(k, sigma, cv2.CV_32F),
                                  borderType=cv2.BORDER_CONSTANT)
-        dst = img[rows[0]:rows[1], b[2]:b[3]].reshape(rows[1] - rows[0], -1)
-        cv2.add(dst, spread, dst=dst)
-        cv2.threshold(dst, 1.0, 1.0, cv2.THRESH_TRUNC, dst=dst)
+        cv2.add(block, spread, dst=block)
+        cv2.threshold(block, 1.0, 1.0, cv2.THRESH_TRUNC, dst=block)
+
+
+_ONE_TAP = np.ones((1, 1), np.float32)
 
 
 class Polygon(NamedTuple):
@@ -555,12 +641,12 @@ class RandomArtefacts(Transform):
         polys = self._draw(work.rng, work.height, work.width, work.channels)
         if not polys:
             return
-        work.settle()
+        work.settle(islands=True)
         for pts, fill in polys:
             xs = [p[0] for p in pts]
             ys = [p[1] for p in pts]
-            work.grow((math.floor(min(ys)) - 1, math.ceil(max(ys)) + 2,
-                       math.floor(min(xs)) - 1, math.ceil(max(xs)) + 2))
+            work.add_island((math.floor(min(ys)) - 1, math.ceil(max(ys)) + 2,
+                             math.floor(min(xs)) - 1, math.ceil(max(xs)) + 2))
             # 4 fractional bits: sub-pixel vertex placement.
             fixed = np.array([(round(x * 16), round(y * 16)) for x, y in pts], np.int32)
             cv2.fillPoly(_cv(work.img), [fixed], fill, cv2.LINE_8, 4)
@@ -574,13 +660,15 @@ class SaturatedBloom(Transform):
     """Step 5: a gradient corona around high-intensity regions (the real images' glare).
 
     Pixels with any channel >= ``threshold`` (0.95) are glare sources. The source mask S is
-    spread by a Gaussian point-spread function of sigma R/2 (so it reaches R = ``radius_px``
-    * W / 512, default 12 px at 512 px), giving the corona ``c = s * min(1, 2 (G * S))``:
-    strength s at the edge of a large source, a smooth gradient falling to 0 at R, and fainter
-    glare around small sources (glare energy grows with the saturated area). The image is
-    screen-blended with grey: ``out = I + c (1 - I)`` (never darkens, never exceeds 1). The
-    strength s is drawn per call from ``strength`` (0.2..0.6). The corona is optical (lens and
-    sensor glare), so R does not depend on the target distance.
+    spread by a point-spread function P that reaches R = ``radius_px`` * W / 512 (default
+    12 px at 512 px): two passes of a (2h+1)-wide box filter, h = ceil(R/2), a smooth,
+    Gaussian-like kernel with exactly finite support that costs far less than a 25-tap
+    Gaussian. The corona is ``c = s * min(1, 2 (P * S))``: strength s at the edge of a large
+    source, a smooth gradient falling to 0 at 2h >= R, and fainter glare around small sources
+    (glare energy grows with the saturated area). The image is screen-blended with grey:
+    ``out = I + c (1 - I)`` (never darkens, never exceeds 1). The strength s is drawn per call
+    from ``strength`` (0.2..0.6). The corona is optical (lens and sensor glare), so R does not
+    depend on the target distance.
     """
 
     threshold: float = 0.95
@@ -604,24 +692,37 @@ class SaturatedBloom(Transform):
     def apply(self, work: Work) -> None:
         lo, hi = self.strength
         s = lo + (hi - lo) * work.rng.random()
-        img = work.settle()
-        if work.support is None or s == 0:
+        img = work.settle(islands=True)
+        if s == 0:
             return
-        y0, y1, x0, x1 = work.support
         c = work.channels
-        src = _bbox(cv2.compare(img[y0:y1, x0:x1].reshape(y1 - y0, -1), self._t, cv2.CMP_GE),
-                    c, y0, x0)
-        if src is None:
+        found = []
+        for y0, y1, x0, x1 in work.rects():
+            b = _bbox(cv2.compare(img[y0:y1, x0:x1].reshape(y1 - y0, -1), self._t, cv2.CMP_GE),
+                      c, y0, x0)
+            if b is not None:
+                found.append(b)
+        if not found:
             return
-        sigma = self.radius(work.width) / 2.0
-        k = gaussian_kernel_size(sigma)            # reaches ceil(2 sigma) = ceil(R)
-        e = _grow(src, k // 2, k // 2, work.height, work.width)
-        work.grow(e)
+        if len(found) > 1:
+            # sources in several rectangles (a bright artefact): one box over all of them, so
+            # every source's glare is computed exactly once
+            work.consolidate()
+        src = found[0]
+        for b in found[1:]:
+            src = _union(src, b)
+        in_support = work.support is not None and _meets(src, work.support)
+        h = max(1, math.ceil(self.radius(work.width) / 2.0))
+        e = _grow(src, 2 * h, 2 * h, work.height, work.width)
+        if in_support:
+            work.grow(e)
+        else:                         # glare around an artefact far from the target
+            work.add_island(e)
         block = _cv(work.region(e))
-        # S: 255 where any channel reaches the threshold; an 8-bit blur of it is 255 (G * S)
-        sources = cv2.bitwise_not(cv2.inRange(block, (-1.0,) * c, (self._below,) * c))
-        spread = cv2.GaussianBlur(sources, (k, k), sigma, sigmaY=sigma,
-                                  borderType=cv2.BORDER_CONSTANT)
+        # S: 255 where any channel reaches the threshold; P * S on 8 bits = 255 (P * S)
+        spread = cv2.bitwise_not(cv2.inRange(block, (-1.0,) * c, (self._below,) * c))
+        for _ in range(2):
+            spread = cv2.blur(spread, (2 * h + 1, 2 * h + 1), borderType=cv2.BORDER_CONSTANT)
         # Two 256-entry tables give the blend weights (1 - c) and c; cv2.blendLinear computes
         # (w1 I + w2 * 1) / (w1 + w2) in one pass, i.e. I (1 - c) + c. The weights are scaled by
         # 1e6 so blendLinear's 1e-5 guard in the denominator is far below float32 resolution.
@@ -631,7 +732,7 @@ class SaturatedBloom(Transform):
         cv2.blendLinear(block, _ones(block.shape), w_keep, w_glow, dst=block)
 
 
-#: min(1, 2 (G * S)) on the 256 levels of the 8-bit blurred source mask (SaturatedBloom).
+#: min(1, 2 (P * S)) on the 256 levels of the 8-bit spread source mask (SaturatedBloom).
 _GLARE = np.minimum(1.0, 2.0 * np.arange(256) / 255.0).astype(np.float32)
 
 
@@ -674,15 +775,15 @@ class SpeckleNoise(Transform):
         object.__setattr__(self, "_lut", np.maximum(1.0 + a * k, 0.0).astype(np.float32))
 
     def apply(self, work: Work) -> None:
-        img = work.settle()
-        if work.support is None or self.variance == 0:
+        img = work.settle(islands=True)
+        if self.variance == 0:
             return
-        y0, y1, x0, x1 = work.support
-        flat = img[y0:y1, x0:x1].reshape(y1 - y0, -1)
-        n = flat.size
-        u8 = work.rng.bit_generator.random_raw((n + 7) // 8).view(np.uint8)[:n]
-        factor = cv2.LUT(u8.reshape(flat.shape), self._lut)
-        cv2.multiply(flat, factor, dst=flat)
+        raw = work.rng.bit_generator.random_raw
+        for y0, y1, x0, x1 in work.rects():
+            flat = img[y0:y1, x0:x1].reshape(y1 - y0, -1)
+            n = flat.size
+            u8 = raw((n + 7) // 8).view(np.uint8)[:n]
+            cv2.multiply(flat, cv2.LUT(u8.reshape(flat.shape), self._lut), dst=flat)
         work.over_one = True
 
 
@@ -798,8 +899,7 @@ def _emit(work: Work, spec: _Spec | None):
         beta = 255.0 * work.offset
         zero = cv2.convertScaleAbs(_ZERO_PX, alpha=255.0, beta=beta)[0, 0]
         out = np.full((h, w, c), zero, np.uint8)
-        if work.support is not None:
-            y0, y1, x0, x1 = work.support
+        for y0, y1, x0, x1 in work.rects():
             cv2.convertScaleAbs(img[y0:y1, x0:x1].reshape(y1 - y0, -1),
                                 dst=out[y0:y1, x0:x1].reshape(y1 - y0, -1), alpha=255.0, beta=beta)
     else:

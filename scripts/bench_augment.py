@@ -89,7 +89,8 @@ def bench(size: int, n_images: int, repeats: int, distance_m: float) -> dict:
             f()
             times[k].append((time.perf_counter() - t0) / n_images)
     med = {k: statistics.median(v) for k, v in times.items()}
-    return {"size": size, "png_kib": sum(map(len, blobs)) / len(blobs) / 1024, **med}
+    best = {f"{k}_best": min(v) for k, v in times.items()}
+    return {"size": size, "png_kib": sum(map(len, blobs)) / len(blobs) / 1024, **med, **best}
 
 
 def main(argv=None) -> int:
@@ -113,7 +114,7 @@ def main(argv=None) -> int:
           f"Pillow {Image.__version__}); median of {args.repeats} repeats x {args.images} images, "
           f"distance {args.distance_m:g} m.\n")
     print("| size | PNG size | PIL decode | PaperAugment (uint8 out) | ratio augment/decode "
-          "| PaperAugment.to_float | ratio |")
+          "| PaperAugment.to_float (float32 out) | ratio |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         d, a, f = r["decode"], r["augment"], r["augment_float"]
@@ -121,6 +122,9 @@ def main(argv=None) -> int:
               f"| {d * 1e6:.0f} us ({1 / d:,.0f} img/s) "
               f"| {a * 1e6:.0f} us ({1 / a:,.0f} img/s) | {a / d:.2f} "
               f"| {f * 1e6:.0f} us ({1 / f:,.0f} img/s) | {f / d:.2f} |")
+    print("\nBest-of-repeats ratios (the least-contended repeat of each), augment/decode: "
+          + "; ".join(f"{r['size']}x{r['size']}: {r['augment_best'] / r['decode_best']:.2f} "
+                      f"(to_float {r['augment_float_best'] / r['decode_best']:.2f})" for r in rows))
     return 0
 
 

@@ -59,8 +59,10 @@ def test_contrast_uint8_fast_path_matches_the_float_path():
 def test_blur_strength_grows_with_distance_and_follows_the_documented_scale():
     x = np.zeros((129, 129), np.float32)
     x[64, 64] = 1.0
-    peaks = [GaussianBlur()(x, distance_m=d)[64, 64] for d in (10, 50, 100, 200, 400)]
+    peaks = [GaussianBlur()(x, distance_m=d)[64, 64] for d in (70, 100, 200, 400, 800)]
     assert all(a > b for a, b in zip(peaks, peaks[1:])), peaks
+    # below MIN_SIGMA_PX (0.26 px) the blur is a documented no-op
+    np.testing.assert_array_equal(GaussianBlur()(x, distance_m=10.0), x)
     g = GaussianBlur()
     assert g.sigma_px(50.0, 512) == pytest.approx(1.0)
     assert g.sigma_px(100.0, 128) == pytest.approx(0.5)
@@ -148,10 +150,17 @@ def test_saturated_bloom_corona_falls_off_and_never_darkens():
     x[38:42, 38:42] = 1.0
     out = SaturatedBloom()(x, seed=0)
     assert (out >= x - 1e-7).all() and out.max() <= 1.0
-    r = SaturatedBloom().radius(80)
+    reach = 2 * int(np.ceil(SaturatedBloom(reference_width_px=None).radius(80) / 2))  # 12 px
+    out = SaturatedBloom(reference_width_px=None)(x, seed=0)
+    assert (out >= x - 1e-7).all() and out.max() <= 1.0
     profile = out[40, 42:80, 0]
-    assert profile[0] > 0.3 and (np.diff(profile) <= 1e-7).all()
-    assert np.allclose(out[40, 42 + int(np.ceil(r)) + 1:, 0], 0.3)   # beyond R: untouched
+    assert profile[0] > 0.33 and (np.diff(profile) <= 1e-7).all() and profile[5] > 0.3
+    assert np.allclose(out[40, 42 + reach:, 0], 0.3)                 # beyond the reach: untouched
+    assert not np.allclose(out[40, 42 + reach - 3, 0], 0.3)
+    # a larger saturated area throws more glare at the same distance
+    big = x.copy()
+    big[30:50, 30:42] = 1.0
+    assert SaturatedBloom(reference_width_px=None)(big, seed=0)[40, 48, 0] > out[40, 48, 0]
     dim = np.full((20, 20, 3), 0.9, np.float32)
     np.testing.assert_array_equal(SaturatedBloom()(dim, seed=0), dim)
 
@@ -224,6 +233,22 @@ def test_support_tracking_gives_the_same_result_as_processing_every_pixel():
                                           slow(u, seed=seed, distance_m=d))
             np.testing.assert_allclose(fast.to_float(f32(u), seed=seed, distance_m=d),
                                        slow.to_float(f32(u), seed=seed, distance_m=d), atol=1e-6)
+
+
+def test_islands_give_the_same_result_as_processing_every_pixel():
+    """At >= ISLAND_MIN_PIXELS, artefacts far from the target are kept as separate rectangles;
+    many, large and bright polygons exercise their merging and glare around them."""
+    u = render_like(256)
+    art = RandomArtefacts(passes=12, p=0.8, radius_frac=(0.02, 0.2), fill=(0.85, 1.0))
+    for seed in range(25):
+        fast = PaperAugment(artefacts=art, speckle=None)
+        slow = PaperAugment(artefacts=art, speckle=None, track_support=False)
+        np.testing.assert_array_equal(fast(u, seed=seed), slow(u, seed=seed))
+    dark = np.zeros((256, 256, 3), np.uint8)          # no target at all: artefacts only
+    for seed in range(5):
+        np.testing.assert_array_equal(PaperAugment(artefacts=art, speckle=None)(dark, seed=seed),
+                                      PaperAugment(artefacts=art, speckle=None,
+                                                   track_support=False)(dark, seed=seed))
 
 
 def test_no_stale_memory_leaks_between_calls():
