@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml Makefile
 	$(BIN)/python -m pip install -q --upgrade pip
 	# torch pinned exactly: a bare `torch` or a range fetches a multi-GB CUDA build.
 	$(BIN)/python -m pip install -q "torch==2.13.0"
-	$(BIN)/python -m pip install -q -e ".[render,test]"
+	$(BIN)/python -m pip install -q -e ".[render,test,ray]"
 	touch $(STAMP)
 
 install: $(STAMP)

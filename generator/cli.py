@@ -44,23 +44,40 @@ def cmd_generate(args) -> int:
 
     cfg = _config_from_args(args)
     generate(cfg, Path(args.out), shard=args.shard, num_shards=args.num_shards, workers=args.workers,
-             overwrite=args.overwrite, progress=not args.quiet)
+             overwrite=args.overwrite, progress=not args.quiet, executor=args.executor,
+             ray_address=args.address, retries=args.retries)
     return 0
 
 
 def cmd_demo(args) -> int:
+    """The README's main job: render the preset, validate it, train the baseline for a short
+    budget, evaluate it on the test split and print Table 3 next to the paper's values."""
+    from h2a_dataset.validate import validate_dataset
+
     from .generate import generate
 
     cfg = _config_from_args(args)
     out = Path(args.out)
-    generate(cfg, out, progress=True)
-    from h2a_dataset.validate import validate_dataset
-
+    generate(cfg, out, progress=True, workers=args.workers)
     problems = validate_dataset(out)
     print(f"validate {out}: {'OK' if not problems else str(len(problems)) + ' problem(s)'}")
     for p in problems[:20]:
         print("  " + p)
-    return 1 if problems else 0
+    if problems:
+        return 1
+    if args.epochs == 0:
+        return 0
+    from h2a_dataset.train import evaluate_main, train_main
+
+    run = Path(args.run_dir)
+    code = train_main(["--data", str(out), "--config", "all", "--epochs", str(args.epochs),
+                       "--input-size", str(cfg.camera.width), "--base-width", "32", "--out", str(run)]
+                      + (["--resume"] if (run / "last.json").exists() else [])  # a rerun continues
+                      + (["--no-progress"] if args.quiet else []))
+    if code:
+        return code
+    return evaluate_main(["--checkpoint", str(run / "last"), "--data", str(out), "--config", "all",
+                          "--split", "test", "--out", str(run / "eval-test")])
 
 
 def cmd_validate(args) -> int:
@@ -133,9 +150,17 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--num-shards", type=int, help="with --shard: the total expected (checked)")
             p.add_argument("--workers", type=int, default=1, help="local render processes [1]")
             p.add_argument("--overwrite", action="store_true", help="replace a dataset made from another config")
+            p.add_argument("--executor", choices=["local", "ray"], default="local",
+                           help="local processes (default) or Ray tasks on a cluster (the 'ray' extra)")
+            p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+            p.add_argument("--retries", type=int, default=2, help="re-render a failed shard up to N times [2]")
             p.add_argument("-q", "--quiet", action="store_true")
             p.set_defaults(func=cmd_generate)
         else:
+            p.add_argument("--epochs", type=int, default=12, help="baseline training epochs; 0 = render only [12]")
+            p.add_argument("--run-dir", default="runs/demo", help="training run folder [runs/demo]")
+            p.add_argument("--workers", type=int, default=1, help="local render processes [1]")
+            p.add_argument("-q", "--quiet", action="store_true")
             p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("validate", help="check a dataset folder: schema, checksums, counts, images, labels")

@@ -124,6 +124,8 @@ class RenderConfig:
     eclipse: str = "render"
     mask: bool = True
     frames_per_shard: int = 64
+    #: Local pool workers are replaced after this many shards (Blender's memory grows over long loops).
+    restart_every_shards: int = 20
     max_bounces: int = 4
     denoise: bool = False
     threads: int = 0
@@ -299,6 +301,7 @@ def validate(cfg: DatasetConfig) -> DatasetConfig:
     _check(r.eclipse in ("render", "skip"), "render.eclipse", r.eclipse,
            "must be 'render' (rendered unlit and flagged) or 'skip' (eclipse frames left out)")
     _num("render.frames_per_shard", r.frames_per_shard, lo=1, hi=100000, integer=True)
+    _num("render.restart_every_shards", r.restart_every_shards, lo=1, integer=True)
     _num("render.max_bounces", r.max_bounces, lo=0, hi=64, integer=True)
     _num("render.threads", r.threads, lo=0, hi=1024, integer=True)
     return cfg

@@ -10,7 +10,6 @@ import hashlib
 import io
 import json
 import math
-import multiprocessing as mp
 import os
 import platform
 import time
@@ -26,6 +25,7 @@ from h2a_dataset.schema import CONFIGS, PLAN_COLUMNS, SPLITS, arrow_schema
 
 from . import geometry
 from .config import DatasetConfig, config_to_dict
+from .executors import run_local, run_pool, run_ray
 from .plan import plan_frames
 
 __all__ = ["Shard", "shard_list", "generate", "render_shard", "finalize", "GenerateError"]
@@ -187,28 +187,9 @@ def _prepare_out(cfg: DatasetConfig, out: Path, overwrite: bool) -> None:
     marker.write_text(json.dumps({"name": cfg.name, "digest": digest, "config": config_to_dict(cfg)}, indent=1))
 
 
-# ---------------------------------------------------------------------------- workers
-
-_WORKER: dict = {}
-
-
-def _worker_init(cfg_dict: dict, out: str, threads: int) -> None:
-    from .blender_scene import H2AScene
-    from .config import load_config
-
-    cfg = load_config(cfg_dict, {"render": {"threads": threads}} if threads else None)
-    table = plan_frames(cfg)
-    _WORKER.update(cfg=cfg, table=table, out=Path(out),
-                   scene=H2AScene(cfg.render, cfg.camera.width, cfg.camera.height))
-
-
-def _worker_run(shard: Shard) -> dict:
-    w = _WORKER
-    return render_shard(w["cfg"], w["table"], shard, w["out"], scene=w["scene"])
-
-
 def generate(cfg: DatasetConfig, out: Path, shard: int | None = None, num_shards: int | None = None,
-             workers: int = 1, overwrite: bool = False, progress: bool = True) -> Path:
+             workers: int = 1, overwrite: bool = False, progress: bool = True, executor: str = "local",
+             ray_address: str | None = None, retries: int = 2) -> Path:
     """Render every missing shard (or just ``shard``), then finalize when all are present."""
     from .blender_scene import import_bpy
 
@@ -238,22 +219,15 @@ def generate(cfg: DatasetConfig, out: Path, shard: int | None = None, num_shards
 
         bar = tqdm(total=n_frames, unit="frame", dynamic_ncols=True, smoothing=0.1)
     try:
-        if workers <= 1 or len(todo) <= 1:
-            from .blender_scene import H2AScene
-
-            scene = H2AScene(cfg.render, cfg.camera.width, cfg.camera.height) if todo else None
-            for s in todo:
-                render_shard(cfg, table, s, out, scene=scene, progress=bar.update if bar else None)
-            if scene is not None:
-                scene.close()
+        if executor == "ray":
+            run_ray(cfg, todo, out, address=ray_address, retries=retries, bar=bar)
+        elif executor != "local":
+            raise GenerateError(f"--executor {executor!r} is unknown; choose 'local' or 'ray'")
+        elif workers <= 1 or len(todo) <= 1:
+            run_local(cfg, table, todo, out, bar=bar)
         else:
-            threads = max(1, (os.cpu_count() or 1) // workers)
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_worker_init, initargs=(config_to_dict(cfg), str(out), threads),
-                          maxtasksperchild=50) as pool:
-                for rec in pool.imap_unordered(_worker_run, todo):
-                    if bar:
-                        bar.update(rec["num_frames"])
+            run_pool(cfg, todo, out, workers, retries=retries, bar=bar,
+                     log=(bar.write if bar else (print if progress else (lambda *_: None))))
     finally:
         if bar:
             bar.close()

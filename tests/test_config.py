@@ -15,7 +15,7 @@ def preset_dict(name="mini"):
 def test_presets_load_and_paper_has_16845_frames():
     assert {"mini", "paper"} <= set(preset_names())
     assert load_config("paper").num_frames == 16845
-    assert 100 <= load_config("mini").num_frames <= 600
+    assert 300 <= load_config("mini").num_frames <= 2000
 
 
 def bad(mutate, field):
