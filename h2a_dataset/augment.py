@@ -289,10 +289,11 @@ class Work:
         """All valid rectangles: the support (if any) first, then the islands."""
         return ([self.support] if self.support is not None else []) + self.islands
 
-    def grow(self, r: Rect | None) -> None:
+    def grow(self, r: Rect | None, fill: float = 0.0) -> None:
         """Extend the support to cover ``r`` (clipped to the image), zeroing what it adds.
 
-        Islands the grown support reaches are absorbed (their pixels are kept).
+        Islands the grown support reaches are absorbed (their pixels are kept). ``fill``
+        replaces 0 as the value written into the added area (used by :meth:`pixels`).
         """
         if r is None:
             return
@@ -320,17 +321,17 @@ class Work:
                 new = _union(new, q)
         y0, y1, x0, x1 = new
         if old is None:
-            img[y0:y1, x0:x1] = 0.0
+            img[y0:y1, x0:x1] = fill
         else:
             # zero the bands the bounding box adds around the old rectangle
             if y0 < oy0:
-                img[y0:oy0, x0:x1] = 0.0
+                img[y0:oy0, x0:x1] = fill
             if oy1 < y1:
-                img[oy1:y1, x0:x1] = 0.0
+                img[oy1:y1, x0:x1] = fill
             if x0 < ox0:
-                img[oy0:oy1, x0:ox0] = 0.0
+                img[oy0:oy1, x0:ox0] = fill
             if ox1 < x1:
-                img[oy0:oy1, ox1:x1] = 0.0
+                img[oy0:oy1, ox1:x1] = fill
         for q, data in kept:
             self.region(q)[...] = data
         self.support = new
@@ -397,6 +398,17 @@ class Work:
 
     def pixels(self) -> np.ndarray:
         """The full image, valid everywhere, pending offset and clip applied (in place)."""
+        if self.offset:
+            # Offset and clip the valid rectangles, then write the rest directly as
+            # min(offset, 1) (it is 0 + offset): one pass over the black instead of two.
+            offset, self.offset = np.float32(self.offset), 0.0
+            for y0, y1, x0, x1 in self.rects():
+                flat = self.img[y0:y1, x0:x1].reshape(y1 - y0, -1)
+                np.add(flat, offset, out=flat)
+                cv2.threshold(flat, 1.0, 1.0, cv2.THRESH_TRUNC, dst=flat)
+            self.over_one = False
+            self.grow(self.full(), fill=min(float(offset), 1.0))
+            return self.img
         self.grow(self.full())
         return self.settle()
 

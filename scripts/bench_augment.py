@@ -3,8 +3,9 @@
 
 The target (issue #4) is that augmenting an image costs no more than decoding its PNG, so
 on-the-fly augmentation never becomes the data loader's bottleneck. Both are timed in the same
-process, interleaved repeat by repeat (so a noisy neighbour hits both alike); we report
-medians over repeats of the per-image time, and the ratio augment / decode (<= 1 is the goal).
+process, interleaved image by image (so a noisy neighbour hits both alike); we report the
+median per-image time over all repeats x images, the ratio augment / decode (<= 1 is the
+goal), and the ratio of the fastest repeats (the least contended).
 
 Test images look like the renders: black space, a bright elongated body with shading and
 render noise, a saturated highlight (exercises bloom and corona), RGB uint8. Each repeat
@@ -67,29 +68,37 @@ def bench(size: int, n_images: int, repeats: int, distance_m: float) -> dict:
     aug = PaperAugment()
     rng = np.random.default_rng(0)
 
-    def decode():
-        for b in blobs:
-            Image.open(io.BytesIO(b)).load()
+    def decode(i):
+        Image.open(io.BytesIO(blobs[i])).load()
 
-    def augment():
-        for a in images:
-            aug(a, distance_m=distance_m, rng=rng)
+    def augment(i):
+        aug(images[i], distance_m=distance_m, rng=rng)
 
-    def augment_float():
-        for a in images:
-            aug.to_float(a, distance_m=distance_m, rng=rng)
+    def augment_float(i):
+        aug.to_float(images[i], distance_m=distance_m, rng=rng)
 
     jobs = {"decode": decode, "augment": augment, "augment_float": augment_float}
-    for f in jobs.values():           # warm-up: caches, allocator, lazy imports
-        f()
+    for i in range(n_images):         # warm-up: caches, allocator, lazy imports
+        for f in jobs.values():
+            f(i)
     times = {k: [] for k in jobs}
+    clock = time.perf_counter
+    per_repeat = {k: [] for k in jobs}
     for _ in range(repeats):
-        for k, f in jobs.items():
-            t0 = time.perf_counter()
-            f()
-            times[k].append((time.perf_counter() - t0) / n_images)
+        # interleaved image by image, so contention from other processes hits all three alike
+        acc = dict.fromkeys(jobs, 0.0)
+        for i in range(n_images):
+            for k, f in jobs.items():
+                t0 = clock()
+                f(i)
+                dt = clock() - t0
+                times[k].append(dt)
+                acc[k] += dt
+        for k in jobs:
+            per_repeat[k].append(acc[k] / n_images)
+    # median over all timed calls (repeats x images): one preempted call cannot move it
     med = {k: statistics.median(v) for k, v in times.items()}
-    best = {f"{k}_best": min(v) for k, v in times.items()}
+    best = {f"{k}_best": min(v) for k, v in per_repeat.items()}
     return {"size": size, "png_kib": sum(map(len, blobs)) / len(blobs) / 1024, **med, **best}
 
 
@@ -111,7 +120,8 @@ def main(argv=None) -> int:
 
     print(f"PaperAugment vs PIL PNG decode, one core ({platform.processor() or platform.machine()}, "
           f"Python {platform.python_version()}, numpy {np.__version__}, OpenCV {cv2.__version__}, "
-          f"Pillow {Image.__version__}); median of {args.repeats} repeats x {args.images} images, "
+          f"Pillow {Image.__version__}); median per image over {args.repeats} repeats x "
+          f"{args.images} images, "
           f"distance {args.distance_m:g} m.\n")
     print("| size | PNG size | PIL decode | PaperAugment (uint8 out) | ratio augment/decode "
           "| PaperAugment.to_float (float32 out) | ratio |")

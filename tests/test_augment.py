@@ -244,6 +244,8 @@ def test_islands_give_the_same_result_as_processing_every_pixel():
         fast = PaperAugment(artefacts=art, speckle=None)
         slow = PaperAugment(artefacts=art, speckle=None, track_support=False)
         np.testing.assert_array_equal(fast(u, seed=seed), slow(u, seed=seed))
+        np.testing.assert_allclose(fast.to_float(u, seed=seed), slow.to_float(u, seed=seed),
+                                   atol=1e-6)
     dark = np.zeros((256, 256, 3), np.uint8)          # no target at all: artefacts only
     for seed in range(5):
         np.testing.assert_array_equal(PaperAugment(artefacts=art, speckle=None)(dark, seed=seed),
