@@ -95,7 +95,10 @@ class H2AScene:
         scene.render.engine = "CYCLES"
         cy = scene.cycles
         cy.samples = r.samples
-        cy.use_adaptive_sampling = False
+        cy.use_adaptive_sampling = r.adaptive_threshold > 0
+        if cy.use_adaptive_sampling:
+            cy.adaptive_threshold = r.adaptive_threshold
+            cy.adaptive_min_samples = min(r.adaptive_min_samples, r.samples)
         cy.use_denoising = bool(r.denoise)
         cy.max_bounces = r.max_bounces
         cy.diffuse_bounces = min(2, r.max_bounces)

@@ -117,6 +117,9 @@ class CameraConfig:
 @dataclass(frozen=True)
 class RenderConfig:
     samples: int = 16
+    #: Cycles adaptive sampling noise threshold (0 = off: every pixel gets `samples`).
+    adaptive_threshold: float = 0.0
+    adaptive_min_samples: int = 8
     device: str = "CPU"
     sun_irradiance_w_m2: float = 1000.0
     exposure: float = -9.0
@@ -293,6 +296,8 @@ def validate(cfg: DatasetConfig) -> DatasetConfig:
     _num("camera.pointing_jitter_deg", c.pointing_jitter_deg, lo=0, hi=c.fov_deg / 2)
     r = cfg.render
     _num("render.samples", r.samples, lo=1, hi=65536, integer=True)
+    _num("render.adaptive_threshold", r.adaptive_threshold, lo=0, hi=1)
+    _num("render.adaptive_min_samples", r.adaptive_min_samples, lo=1, integer=True)
     _check(r.device in ("CPU", "GPU", "CUDA", "OPTIX"), "render.device", r.device, "must be CPU, GPU, CUDA or OPTIX")
     _num("render.sun_irradiance_w_m2", r.sun_irradiance_w_m2, lo=0, lo_open=True)
     _num("render.exposure", r.exposure, lo=-32, hi=32)

@@ -29,7 +29,8 @@ VARIANTS = [
     ("4 spp + OIDN denoise", {"samples": 4, "denoise": True}, {}),
     ("16 spp, 1 bounce", {"samples": 16, "max_bounces": 1}, {}),
     ("16 spp, 8 bounces", {"samples": 16, "max_bounces": 8}, {}),
-    ("adaptive 0.05, 8-64 spp", {"samples": 64}, {"adaptive": 0.05}),
+    ("adaptive 0.05, 8-64 spp", {"samples": 64, "adaptive_threshold": 0.05, "adaptive_min_samples": 8}, {}),
+    ("adaptive 0.1, 8-32 spp", {"samples": 32, "adaptive_threshold": 0.1, "adaptive_min_samples": 8}, {}),
     ("16 spp, persistent data off", {"samples": 16}, {"persistent": False}),
     ("16 spp, 1 thread", {"samples": 16, "threads": 1}, {}),
 ]
@@ -37,10 +38,6 @@ VARIANTS = [
 
 def render_set(render: RenderConfig, size: int, rows, extra: dict):
     scene = H2AScene(render, size, size)
-    if "adaptive" in extra:
-        scene.scene.cycles.use_adaptive_sampling = True
-        scene.scene.cycles.adaptive_threshold = extra["adaptive"]
-        scene.scene.cycles.adaptive_min_samples = 8
     if extra.get("persistent") is False:
         scene.scene.render.use_persistent_data = False
     scene.apply(rows[0])

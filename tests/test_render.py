@@ -102,3 +102,18 @@ def test_eclipse_frame_is_dark_and_sun_side_is_lit(scene):
     scene.apply(_row(q, t, sun=(0, 0, 1)))   # sun behind the target
     back = scene.render().rgb.mean()
     assert front > 3 * back
+
+
+def test_gpu_request_without_a_gpu_falls_back_to_cpu_with_a_log_line(capfd):
+    s = H2AScene(RenderConfig(samples=2, device="GPU"), 16, 16)
+    try:
+        out = capfd.readouterr().out
+        if s.device == "CPU":
+            assert "falling back to CPU rendering" in out
+        else:  # a machine with a GPU: the chosen device is announced
+            assert f"rendering on {s.device}" in out
+        q, t = POSES["centred"]
+        s.apply(_row(q, t))
+        assert s.render().mask.shape == (16, 16)
+    finally:
+        s.close()
