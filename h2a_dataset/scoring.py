@@ -36,8 +36,6 @@ import argparse
 import dataclasses
 import difflib
 import hashlib
-import importlib
-import importlib.util
 import io
 import json
 import math
@@ -828,106 +826,12 @@ def _aggregate(e: _FrameErrors, idx: np.ndarray) -> dict:
 # --------------------------------------------------------------------------------------------
 
 
-@dataclasses.dataclass
-class _RateFit:
-    rate_deg_s: float
-    intercept_deg: float
-    rmse_deg: float
-
-
-@dataclasses.dataclass
-class _SineFit:  # field names as h2a_dataset.motion.SinusoidFit
-    a_deg: float
-    b_rad_s: float
-    inv_b_s: float
-    c_rad: float
-    d_deg: float
-    r2: float
-    rmse_deg: float
-
-
-def _fallback_fit_rate(t_s, angle_deg, period_deg: float = 180.0, rate_hint_deg_s=None) -> _RateFit:
-    """Least-squares slope of the angle unwrapped with ``period_deg`` (private fallback)."""
-    t = np.asarray(t_s, dtype=np.float64)
-    y = np.asarray(angle_deg, dtype=np.float64)
-    order = np.argsort(t, kind="stable")
-    t, y = t[order], y[order]
-    if t.size < 2 or np.ptp(t) == 0:
-        raise ValueError("a rate needs at least two distinct times")
-    u = np.unwrap(y, period=period_deg)
-    if rate_hint_deg_s is not None:  # undo whole turns the hint says were missed between frames
-        dt = np.diff(t)
-        steps = np.diff(u)
-        k = np.round((rate_hint_deg_s * dt - steps) / period_deg)
-        u = np.concatenate([[u[0]], u[0] + np.cumsum(steps + k * period_deg)])
-    A = np.stack([t - t.mean(), np.ones_like(t)], axis=1)
-    coef, *_ = np.linalg.lstsq(A, u, rcond=None)
-    resid = u - A @ coef
-    return _RateFit(float(coef[0]), float(coef[1] - coef[0] * t.mean()), float(np.sqrt(np.mean(resid ** 2))))
-
-
-def _fallback_fit_sinusoid(t_s, angle_deg) -> _SineFit:
-    """a·sin(b·t + c) + d (private fallback). The coarse b is the peak of a zero-padded
-    periodogram of the (linearly resampled) angle; it is refined on the exact least-squares
-    residual, which for a fixed b is linear in A sin(bt) + B cos(bt) + d (variable projection):
-    a fine local grid, then golden-section search."""
-    t = np.asarray(t_s, dtype=np.float64)
-    y = np.asarray(angle_deg, dtype=np.float64)
-    order = np.argsort(t, kind="stable")
-    t, y = t[order], y[order]
-    if t.size < 5 or np.ptp(t) == 0:
-        raise ValueError("a sinusoid fit needs at least five samples over a non-zero time span")
-    t0 = t[0]
-    s = t - t0
-    span = s[-1]
-
-    def sse(b):
-        S, C = np.sin(b * s), np.cos(b * s)
-        X = np.stack([S, C, np.ones_like(s)], axis=1)
-        coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-        return float(np.sum((y - X @ coef) ** 2)), coef
-
-    m = t.size
-    su = np.linspace(0.0, span, m)
-    yu = np.interp(su, s, y)
-    yu = yu - yu.mean()
-    nfft = 1 << int(np.ceil(np.log2(8 * m)))
-    power = np.abs(np.fft.rfft(yu, nfft)) ** 2
-    omega = 2 * np.pi * np.fft.rfftfreq(nfft, d=span / (m - 1))
-    power[omega < np.pi / span] = -1.0  # at least half a cycle over the span
-    k = int(np.argmax(power))
-    lo, hi = omega[max(k - 1, 1)], omega[min(k + 1, omega.size - 1)]
-    fine = np.linspace(lo, hi, 41)
-    j = int(np.argmin([sse(b)[0] for b in fine]))
-    lo, hi = fine[max(j - 1, 0)], fine[min(j + 1, fine.size - 1)]
-    g = (np.sqrt(5) - 1) / 2
-    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
-    f1, f2 = sse(x1)[0], sse(x2)[0]
-    for _ in range(60):
-        if f1 < f2:
-            hi, x2, f2 = x2, x1, f1
-            x1 = hi - g * (hi - lo)
-            f1 = sse(x1)[0]
-        else:
-            lo, x1, f1 = x1, x2, f2
-            x2 = lo + g * (hi - lo)
-            f2 = sse(x2)[0]
-    b = 0.5 * (lo + hi)
-    e, (A, B, d) = sse(b)
-    a = float(np.hypot(A, B))
-    c = float(np.arctan2(B, A)) - b * t0  # A sin + B cos = a sin(b s + c'), s = t - t0
-    var = float(np.sum((y - y.mean()) ** 2))
-    r2 = 1.0 - e / var if var > 0 else 0.0
-    return _SineFit(a, float(b), 1.0 / float(b), c, float(d), float(r2), float(np.sqrt(e / t.size)))
-
-
 def _motion_backend():
-    """(fit_rate, fit_sinusoid, name): h2a_dataset.motion if present, else the private fallback."""
-    if importlib.util.find_spec(f"{__package__}.motion") is not None:
-        mod = importlib.import_module(f"{__package__}.motion")
-        if hasattr(mod, "fit_rate") and hasattr(mod, "fit_sinusoid"):
-            return mod.fit_rate, mod.fit_sinusoid, f"{__package__}.motion"
-    return _fallback_fit_rate, _fallback_fit_sinusoid, f"{__name__} (fallback)"
+    """(fit_rate, fit_sinusoid, name): the project's motion fits, one implementation for the
+    scorer and for the motion study."""
+    from . import motion
+
+    return motion.fit_rate, motion.fit_sinusoid, f"{__package__}.motion"
 
 
 def _wrap_pi(x: float) -> float:

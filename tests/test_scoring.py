@@ -306,16 +306,7 @@ def _time_scaled_sub(labels, scale):
     return pose_sub(labels, q=q)
 
 
-@pytest.fixture(params=["default", "fallback"])
-def motion_backend(request, monkeypatch):
-    """h2a_dataset.motion when it exists, and the scorer's private fallback in any case."""
-    if request.param == "fallback":
-        monkeypatch.setattr(S, "_motion_backend",
-                            lambda: (S._fallback_fit_rate, S._fallback_fit_sinusoid, "fallback"))
-    return request.param
-
-
-def test_motion_rate_and_frequency_errors(labels, motion_backend):
+def test_motion_rate_and_frequency_errors(labels):
     r = S.score(_time_scaled_sub(labels, 1.1), labels)
     seqs = r["per_sequence"]
     fa = seqs["flatspin_a-C"]
@@ -334,37 +325,21 @@ def test_motion_rate_and_frequency_errors(labels, motion_backend):
     assert r["per_config"]["conic"]["motion_error_mean"] == pytest.approx(co["motion_error"])
     assert r["overall"]["motion_error_mean"] == pytest.approx(
         np.mean([s["motion_error"] for s in seqs.values()]))
-    if motion_backend == "fallback":
-        assert r["meta"]["motion_fit"] == "fallback"
+    assert r["meta"]["motion_fit"] == "h2a_dataset.motion"
 
 
-def test_motion_reversed_rate_is_error_two(labels, motion_backend):
+def test_motion_reversed_rate_is_error_two(labels):
     sub = _time_scaled_sub(labels, -1.0)
     assert S.score(sub, labels)["per_sequence"]["flatspin_a-C"]["motion_error"] == pytest.approx(2.0, rel=1e-6)
 
 
-def test_motion_constant_prediction_scores_one(labels, motion_backend):
+def test_motion_constant_prediction_scores_one(labels):
     sub = angles_sub(labels)
     sub["theta_in_deg"], sub["theta_out_deg"] = 10.0, -5.0
     r = S.score(sub, labels)
     for seq in r["per_sequence"].values():
         assert seq["motion_error"] == pytest.approx(1.0, abs=1e-9)
     assert "frequency 0" in r["per_sequence"]["conic-C"]["angles"][r["per_sequence"]["conic-C"]["dominant_angle"]]["note"]
-
-
-def test_fallback_fits():
-    rng = np.random.default_rng(7)
-    t = np.sort(rng.uniform(0.0, 300.0, 400))
-    y = ((2.5 * t + 40.0 + 90.0) % 180.0) - 90.0
-    assert S._fallback_fit_rate(t, y).rate_deg_s == pytest.approx(2.5, rel=1e-9)
-    y = 12.0 * np.sin(0.21 * t - 0.4) + 5.0 + 0.05 * rng.normal(size=t.size)
-    p = S._sine_params(S._fallback_fit_sinusoid(t, y))
-    assert p["a_deg"] == pytest.approx(12.0, rel=1e-2)
-    assert p["b_rad_s"] == pytest.approx(0.21, rel=1e-3)
-    assert p["d_deg"] == pytest.approx(5.0, abs=0.05)
-    assert S._wrap_pi(p["c_rad"] + 0.4) == pytest.approx(0.0, abs=0.05)
-    with pytest.raises(ValueError):
-        S._fallback_fit_sinusoid([0.0, 1.0], [1.0, 2.0])
 
 
 def test_sine_params_canonical():
@@ -713,7 +688,9 @@ def test_with_a_planned_frame_table(tiny_cfg, tmp_path):
     r = S.score(pose_sub(lab), path)
     assert r["overall"]["spec_score"] == 0.0 and r["overall"]["n_frames"] == test.num_rows
     assert set(r["per_config"]) == set(test.column("tumble").to_pylist())
-    assert all(s["motion_error"] == pytest.approx(0.0, abs=1e-9) for s in r["per_sequence"].values())
+    # a 4-parameter sinusoid on this split's 7 frames amplifies the 1e-14 differences between
+    # angles recomputed from the quaternions and the stored ones to ~1e-6
+    assert all(s["motion_error"] == pytest.approx(0.0, abs=1e-5) for s in r["per_sequence"].values())
     r = S.score(pose_sub(lab, q=body_rot(lab, [0.0, 1.0, 0.0], 1.0)), path)
     assert r["overall"]["axis_error_deg_mean"] == pytest.approx(1.0, abs=1e-9)
     assert len(r["meta"]["labels_sha256"]) == 64
