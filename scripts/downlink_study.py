@@ -190,7 +190,7 @@ def downlink_errors(cases, budgets=BUDGETS, seeds=10, sigma=2.0, base_seed=0,
     the third sample on). The noise realisation is shared by all strategies of a seed.
     """
     rows = []
-    for case in cases:
+    for ci, case in enumerate(cases):
         t0 = time.perf_counter()
         if case.kind == "rate":
             hint = fit_rate(case.t[case.avail], case.gt[case.avail], PERIOD).rate_deg_s
@@ -200,11 +200,11 @@ def downlink_errors(cases, budgets=BUDGETS, seeds=10, sigma=2.0, base_seed=0,
             accel = suggest_accel_sigma(ref.a_deg, ref.b_rad_s)
             true_rate = _true_rate_track(case)
         for seed in range(seeds):
-            meas = noisy(case, sigma, np.random.default_rng(np.random.SeedSequence([base_seed, seed, 7])))
+            meas = noisy(case, sigma, np.random.default_rng(np.random.SeedSequence([base_seed, seed, 7, ci])))
             for si, sname in enumerate(strategies):
                 for k in budgets:
                     strat, budget = strategies_for_budget(case, k)[sname]
-                    rng = np.random.default_rng(np.random.SeedSequence([base_seed, seed, si, k]))
+                    rng = np.random.default_rng(np.random.SeedSequence([base_seed, seed, si, k, ci]))
                     idx = strat.select(case.t, case.avail, budget, rng)
                     t, a = case.t[idx], meas[idx]
                     base = dict(case=case.name, strategy=sname, K=k, seed=seed, n=int(idx.size))
@@ -267,7 +267,7 @@ def table4(cases: dict[str, Case], seeds: int, sigma: float) -> list[dict]:
             row[f"{cname}_gt_nohint"] = abs(rate_ls(t, case.gt[idx], None))
             h, nh = [], []
             for s in range(seeds):
-                m = noisy(case, sigma, np.random.default_rng(np.random.SeedSequence([0, s, 7])))[idx]
+                m = noisy(case, sigma, np.random.default_rng(np.random.SeedSequence([0, s, 7, ci])))[idx]
                 h.append(abs(rate_ls(t, m, hint)))
                 nh.append(abs(rate_ls(t, m, None)))
             row[f"{cname}_noisy_hint"] = (float(np.mean(h)), float(np.std(h)))
@@ -486,7 +486,7 @@ def aliasing_md(rows, k, fig_rel, sigma) -> str:
         lines.append(f"| {r['design']} | {r['n']} | {sp} | {r['wmax']:g} | {'yes' if r['amb'] else 'no'} | {cs} |")
     lines += [
         "",
-        "The true rate is −1 deg/s in this viewpoint's θ_in (+1 at the 1 s designs). Uniform sampling below "
+        "The true rate is −1 deg/s in this viewpoint's θ_in (the 1 s designs use the same sign). Uniform sampling below "
         "Nyquist (C: |ω| must stay under 0.75 deg/s) cannot be rescued by more data of the same design, only by a "
         f"prior (the Table 4 hint) or by breaking the lattice. With {sigma:g}° noise the jittered design still "
         "returns a single candidate. That is what the paper means by \"a non uniform sampling rate could "
@@ -552,7 +552,8 @@ def downlink_md(summary, budgets, seeds, sigma, fig_rel, t67, preset, runtime_s,
         "",
         f"- command: `{cmd}` ({runtime_s:.0f} s on this machine, CPU)",
         f"- ground truth of preset **{preset}**, sun case C, plus white noise σ = {sigma:g}° wrapped to [−90°, 90°); "
-        f"{seeds} seeds, the same noise realisation for every strategy of a seed; eclipse frames are unavailable",
+        f"{seeds} seeds, the same noise realisation for every strategy of a seed (independent between cases); "
+        "eclipse frames are unavailable",
         "- cases: flatspin_a θ_in and flatspin_b θ_out (one orbit, 5 s frames, usable span ≈ 3700 s), "
         "conic θ_in (≈ 3 orbits, 5.2 s frames, three eclipse gaps)",
         "- strategies at budget K: All (thinned evenly by rank), FirstLast (always 2), LastN(K), EveryDt (the "
@@ -609,16 +610,25 @@ def _downlink_findings(summary, budgets) -> str:
         f"(K={kmax}: {_med(summary, f, 'LS+hint', 'Jittered', kmax):.1e}); LastN improves as K^-3/2 only because its "
         "span grows with K.",
         f"(2) Without a hint (LS scan), EveryDt stays aliased whenever its step exceeds 90 s at 1 deg/s "
-        f"(K={k36}: {_med(summary, f, 'LS scan', 'EveryDt', k36):.2f} deg/s error) while the non-uniform strategies "
+        f"(K={k36}: {_med(summary, f, 'LS scan', 'EveryDt', k36):.2f} deg/s error; All thinned evenly by rank is "
+        f"nearly a lattice and fails the same way: {_med(summary, f, 'LS scan', 'All', k36):.2f}) while the non-uniform strategies "
         f"recover the rate once K is moderate (Jittered K={k36}: {_med(summary, f, 'LS scan', 'Jittered', k36):.1e}); "
         "at very small K every design is ambiguous (too few samples to exclude the aliases).",
-        f"(3) The Kalman filter, stepping by the true gaps with a hinted prior, tracks the batch fit "
-        f"(Jittered K={k36}: {_med(summary, f, 'KF', 'Jittered', k36):.1e} deg/s); its small random-walk allowance "
-        "costs a little accuracy against the exact constant-rate model.",
+        f"(3) The Kalman filter (true gaps, hinted prior, accel σ {FLATSPIN_ACCEL_SIGMA:g} deg/s²) reaches "
+        f"{_med(summary, f, 'KF', 'Jittered', k36):.1e} deg/s at K={k36} (Jittered) and "
+        f"{_med(summary, f, 'KF', 'Jittered', kmax):.1e} at K={kmax}: its final rate is a filtered, instantaneous "
+        "estimate whose random-walk allowance makes it noisier than the batch fit of an exactly constant spin; "
+        "its advantage is that it runs online on whatever gaps arrive, and it picks the branch from its own "
+        "prediction.",
         f"(4) Conic: the sinusoid needs coverage of several cycles. At K={k36} Jittered gives |Δa| = "
         f"{_med(summary, 'conic θ_in', 'sine a', 'Jittered', k36):.2g}° and |Δ(1/b)| = "
         f"{_med(summary, 'conic θ_in', 'sine 1/b', 'Jittered', k36):.2g} s; LastN (a burst covering a fraction of a "
-        f"cycle) gives {_med(summary, 'conic θ_in', 'sine 1/b', 'LastN', k36):.3g} s.",
+        f"cycle) gives {_med(summary, 'conic θ_in', 'sine 1/b', 'LastN', k36):.3g} s, and EveryDt at K=8 "
+        f"{_med(summary, 'conic θ_in', 'sine 1/b', 'EveryDt', 8):.3g} s.",
+        f"(5) The constant-rate Kalman filter on the cone keeps an RMS rate error of "
+        f"{_med(summary, 'conic θ_in', 'KF', 'Jittered', kmax):.1e} deg/s even at K={kmax}, against a true rate RMS of "
+        "a·b/√2 ≈ 0.033 deg/s: with 2° noise it follows the cone's rate only coarsely, and the batch sinusoid "
+        "(Eq. 5) is the better estimator for a periodic motion.",
     ]
     return " ".join(parts)
 
