@@ -8,6 +8,7 @@ from string import Template
 
 import yaml
 
+from h2a_dataset.fileio import atomic_write_text
 from h2a_dataset.schema import CONFIGS, NUM_KEYPOINTS, PLAN_COLUMNS, SPLITS, arrow_schema
 
 from .config import DatasetConfig
@@ -75,8 +76,4 @@ def write_card(cfg: DatasetConfig, out: Path, counts: dict, manifest: dict) -> P
         dt_s=sim.dt_s, inertia="diag(" + ", ".join(str(x) for x in sim.inertia) + ")", width=cam.width,
         height=cam.height, fov_deg=cam.fov_deg, hold_m=cam.hold_distance_m, range_m=cam.range_amplitude_m,
         irradiance=r.sun_irradiance_w_m2, view_transform=r.view_transform, exposure=r.exposure)
-    path = out / "README.md"
-    tmp = path.with_name("README.md.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
+    return atomic_write_text(out / "README.md", text)

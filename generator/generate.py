@@ -21,6 +21,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import h2a_dataset
+from h2a_dataset.fileio import atomic_write_text, sha256_file
 from h2a_dataset.schema import CONFIGS, PLAN_COLUMNS, SPLITS, arrow_schema
 
 from . import geometry
@@ -79,14 +80,6 @@ def _png_bytes(arr: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _row_dicts(table: pa.Table, rows) -> list[dict]:
     sub = table.take(pa.array(rows, type=pa.int64()))
     cols = {name: sub.column(name).to_pylist() for name in sub.schema.names}
@@ -134,15 +127,13 @@ def render_shard(cfg: DatasetConfig, table: pa.Table, shard: Shard, out: Path, s
     os.replace(tmp, dest)
     record = {
         "path": shard.relpath, "index": shard.index, "config": shard.config, "split": shard.split,
-        "num_frames": len(rows), "sha256": _sha256(dest), "bytes": dest.stat().st_size,
+        "num_frames": len(rows), "sha256": sha256_file(dest), "bytes": dest.stat().st_size,
         "render_s_median": float(np.median(times)) if times else 0.0, "wall_s": wall,
         "first_frame": rows[0]["frame_id"], "last_frame": rows[-1]["frame_id"],
     }
     state = out / STATE_DIR / "shards"
     state.mkdir(parents=True, exist_ok=True)
-    tmp = state / f"{shard.index:05d}.json.tmp"
-    tmp.write_text(json.dumps(record, indent=1))
-    os.replace(tmp, state / f"{shard.index:05d}.json")
+    atomic_write_text(state / f"{shard.index:05d}.json", json.dumps(record, indent=1))
     if own:
         scene.close()
     return record
@@ -285,25 +276,19 @@ def finalize(cfg: DatasetConfig, out: Path, table: pa.Table, shards: list[Shard]
                    "eclipse": cfg.render.eclipse, "cpu_count": os.cpu_count()},
         "shards": records,
     }
-    _atomic_write(out / "manifest.json", json.dumps(manifest, indent=1))
+    atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=1))
     row0 = {k: table.column(k)[0].as_py() for k in ("fx_px", "fy_px", "cx_px", "cy_px", "width", "height")}
     camera = {
         "convention": "OpenCV pinhole; pixel (0,0) covers [0,1)x[0,1)", **row0,
         "cameraMatrix": [[row0["fx_px"], 0, row0["cx_px"]], [0, row0["fy_px"], row0["cy_px"]], [0, 0, 1]],
         "distCoeffs": [0.0, 0.0, 0.0, 0.0, 0.0], "fov_x_deg": cfg.camera.fov_deg,
     }
-    _atomic_write(out / "camera.json", json.dumps(camera, indent=1))
+    atomic_write_text(out / "camera.json", json.dumps(camera, indent=1))
     model = out / "model"
     model.mkdir(exist_ok=True)
     geometry.write_ply(model / "h2a_stage.ply")
-    _atomic_write(model / "keypoints.json", geometry.keypoints_json())
+    atomic_write_text(model / "keypoints.json", geometry.keypoints_json())
     write_card(cfg, out, counts, manifest)
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _counts_text(out: Path) -> str:

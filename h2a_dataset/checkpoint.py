@@ -18,7 +18,6 @@ or architecture (name, config or tensor shape mismatch), an incompatible optimiz
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from dataclasses import dataclass, field
@@ -28,6 +27,8 @@ from typing import Any, Mapping
 import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
+
+from .fileio import sha256_file
 
 from .model import MODEL_NAME, PoseNet
 
@@ -63,14 +64,6 @@ def checkpoint_paths(path) -> dict[str, Path]:
     }
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _atomic_save(tensors: dict, path: Path, metadata: dict | None = None) -> None:
     tmp = path.with_name(path.name + ".tmp")
     save_file(tensors, str(tmp), metadata=metadata)
@@ -103,7 +96,7 @@ def save_checkpoint(path, model: PoseNet, *, epoch: int | None = None, metrics: 
         "epoch": epoch,
         "metrics": _jsonable(dict(metrics or {}), "metrics"),
         "extra": _jsonable(dict(extra or {}), "extra"),
-        "files": {"weights": {"name": paths["weights"].name, "sha256": _sha256(paths["weights"]),
+        "files": {"weights": {"name": paths["weights"].name, "sha256": sha256_file(paths["weights"]),
                               "bytes": paths["weights"].stat().st_size}},
         "optimizer": None,
     }
@@ -127,7 +120,7 @@ def save_checkpoint(path, model: PoseNet, *, epoch: int | None = None, metrics: 
         aux[f"extra.{name}"] = v.detach().contiguous().cpu()
     if aux:
         _atomic_save(aux, paths["state"], {"format": CHECKPOINT_FORMAT})
-        side["files"]["state"] = {"name": paths["state"].name, "sha256": _sha256(paths["state"]),
+        side["files"]["state"] = {"name": paths["state"].name, "sha256": sha256_file(paths["state"]),
                                   "bytes": paths["state"].stat().st_size}
     elif paths["state"].exists():
         paths["state"].unlink()
@@ -163,7 +156,7 @@ def _read_tensors(path: Path, entry: Mapping | None) -> dict[str, torch.Tensor]:
     size = path.stat().st_size
     if size != entry.get("bytes"):
         raise CheckpointError(f"{path}: corrupt (size {size} bytes, sidecar says {entry.get('bytes')})")
-    if _sha256(path) != entry.get("sha256"):
+    if sha256_file(path) != entry.get("sha256"):
         raise CheckpointError(f"{path}: corrupt (sha256 does not match the sidecar)")
     try:
         with safe_open(str(path), framework="pt") as f:

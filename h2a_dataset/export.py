@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from .fileio import atomic_write_text
 from .rotations import quat_to_matrix
 
 __all__ = ["export_speedplus", "export_bop", "iter_rows", "SPEEDPLUS_PIXEL_PITCH_M"]
@@ -38,9 +39,7 @@ def iter_rows(root: Path, config: str | None = None):
 
 def _write_json(path: Path, obj) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    tmp.replace(path)
+    atomic_write_text(path, json.dumps(obj, indent=1))
 
 
 def _read_ascii_ply(path: Path) -> tuple[np.ndarray, np.ndarray]:

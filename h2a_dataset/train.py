@@ -24,7 +24,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from .checkpoint import CheckpointError, load_checkpoint, read_sidecar, save_checkpoint
+from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .loss import LossSchedule, angle_error_deg, pose_loss
 from .model import PoseNet, denormalise, normalise_targets
 from .paper_vector import PAPER_VECTOR_NAMES, axis_from_image_angles

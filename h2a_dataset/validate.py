@@ -1,7 +1,6 @@
 """`h2a validate DIR`: everything a user would otherwise find out the hard way, by shard and row."""
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import re
@@ -10,20 +9,13 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from .fileio import sha256_file
 from .paper_vector import encode_paper_vector
-from .schema import PLAN_COLUMNS, SPLITS, arrow_schema
+from .schema import SPLITS, arrow_schema
 
 __all__ = ["validate_dataset"]
 
 _SHARD_RE = re.compile(r"^data/(?P<config>\w+)/(?P<split>\w+)-(?P<part>\d{5})-of-(?P<of>\d{5})\.parquet$")
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _check_rows(rel: str, table, check_images: bool) -> list[str]:
@@ -84,7 +76,7 @@ def validate_dataset(root: Path, check_images: bool = True) -> list[str]:
     for rel in sorted(set(listed) & on_disk):
         rec = listed[rel]
         path = root / rel
-        if _sha256(path) != rec["sha256"]:
+        if sha256_file(path) != rec["sha256"]:
             problems.append(f"{rel}: checksum mismatch (file changed or corrupt since generation)")
         try:
             table = pq.read_table(path)

@@ -4,7 +4,6 @@ import json
 import numpy as np
 import pytest
 
-from h2a_dataset.camera import project_body_points
 from h2a_dataset.export import export_bop, export_speedplus, iter_rows
 from h2a_dataset.rotations import quat_to_matrix
 
