@@ -15,7 +15,7 @@ from h2a_dataset.inq import (
 )
 from h2a_dataset.model import PoseNet
 from h2a_dataset.packing import (
-    PackingError, decode_codes, describe_packed, encode_codes, load_packed, load_packed_model,
+    PackingError, decode_codes, encode_codes, load_packed, load_packed_model,
     pack_bits, pack_model, unpack_bits,
 )
 
