@@ -93,6 +93,8 @@ def main(argv=None) -> int:
     p.add_argument("--epochs-per-step", type=int, default=3, help="Table 5: INQ retraining epochs per partition step")
     p.add_argument("--inq-optimizer", default="sgd", choices=["sgd", "adam"])
     p.add_argument("--inq-lr", type=float, default=1e-3)
+    p.add_argument("--resume", action="store_true",
+                   help="Table 5: continue each INQ run from OUT/table5/inq-<b>bit/last where it exists")
     a = p.parse_args(argv)
     if not a.skip_table3:
         _table3(a)
@@ -211,7 +213,8 @@ def _table5(a) -> None:
         q = quantize(QuantizeConfig(checkpoint=str(ckpt), data=str(data), config="conic", bits=bits,
                                     epochs_per_step=a.epochs_per_step, optimizer=a.inq_optimizer, lr=a.inq_lr,
                                     batch_size=a.batch_size, workers=a.workers, augment=a.augment, seed=a.seed,
-                                    out=str(out / f"inq-{bits}bit"), device=a.device, progress=False, plots=True),
+                                    out=str(out / f"inq-{bits}bit"), device=a.device, progress=False, plots=True,
+                                    resume=a.resume and (out / f"inq-{bits}bit" / "last.json").is_file()),
                      dataset_dict=dsd)
         times[bits] = time.perf_counter() - tq
         res[bits] = evaluate_model(q["packed_model"], dsd, "conic", "test", device=dev)
@@ -243,7 +246,9 @@ def _table5(a) -> None:
         f"{torch.get_num_threads()})",
         f"- command: `python scripts/reproduce_paper.py --data {a.data} --skip-table3 --table5 --epochs {a.epochs} "
         f"--base-width {a.base_width} --input-size {a.input_size} --epochs-per-step {a.epochs_per_step}"
-        + (f" --fp32-checkpoint {a.fp32_checkpoint}" if a.fp32_checkpoint else "") + "`",
+        + (f" --fp32-checkpoint {a.fp32_checkpoint}" if a.fp32_checkpoint else "")
+        + (" --resume" if a.resume else "") + "`"
+        + (" (resumed the INQ runs after an interruption; wall time counts only this invocation)" if a.resume else ""),
         "",
         "| case | 32 bit ours | 32 bit paper | 4 bit ours | 4 bit paper | 2 bit ours | 2 bit paper |",
         "|---|---:|---:|---:|---:|---:|---:|",
