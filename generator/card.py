@@ -52,6 +52,17 @@ def card_yaml(counts: dict, split_bytes: dict) -> dict:
     }
 
 
+def _labels_note(manifest: dict) -> str:
+    held = manifest.get("labels_withheld")
+    if not held:
+        return ("All labels are included. A public benchmark release with the test labels withheld is "
+                "made with `h2a release DIR --out PUBLIC --labels LABELS.parquet`.")
+    return (f"**Benchmark release: the labels of the {', '.join(held)} split(s) are withheld.** Those rows keep "
+            "every column, but the pose and everything derived from it (angles, quadrant, keypoints, bounding "
+            "box, mask, body-frame sun vector, chaser position, rates) are null. Submit predictions to the "
+            "scorer (`h2a score`), which holds the labels.")
+
+
 def write_card(cfg: DatasetConfig, out: Path, counts: dict, manifest: dict) -> Path:
     split_bytes: dict = {}
     for r in manifest["shards"]:
@@ -75,5 +86,6 @@ def write_card(cfg: DatasetConfig, out: Path, counts: dict, manifest: dict) -> P
         eclipse_policy="eclipse frames rendered unlit and flagged" if r.eclipse == "render" else "eclipse frames left out",
         dt_s=sim.dt_s, inertia="diag(" + ", ".join(str(x) for x in sim.inertia) + ")", width=cam.width,
         height=cam.height, fov_deg=cam.fov_deg, hold_m=cam.hold_distance_m, range_m=cam.range_amplitude_m,
-        irradiance=r.sun_irradiance_w_m2, view_transform=r.view_transform, exposure=r.exposure)
+        irradiance=r.sun_irradiance_w_m2, view_transform=r.view_transform, exposure=r.exposure,
+        labels_note=_labels_note(manifest))
     return atomic_write_text(out / "README.md", text)

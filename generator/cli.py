@@ -121,6 +121,19 @@ def cmd_labels(args) -> int:
     return 0
 
 
+def cmd_release(args) -> int:
+    from .release import release
+
+    try:
+        res = release(Path(args.dir), Path(args.out), Path(args.labels), tuple(args.split))
+    except ValueError as exc:
+        print(f"h2a: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"public release in {res['out']}: {res['frames_withheld']} frames with labels withheld; "
+          f"labels for the scorer in {res['labels']}")
+    return 0
+
+
 def _passthrough(module: str, func: str):
     def run(args) -> int:
         import importlib
@@ -173,6 +186,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="test", choices=["train", "validation", "test"])
     p.add_argument("--out", required=True, help="labels .parquet")
     p.set_defaults(func=cmd_labels)
+
+    p = sub.add_parser("release", help="public copy with the benchmark split's labels withheld (+ labels file)")
+    p.add_argument("dir")
+    p.add_argument("--out", required=True, help="public dataset folder (new)")
+    p.add_argument("--labels", required=True, help="labels .parquet for the scorer (keep private)")
+    p.add_argument("--split", nargs="+", default=["test"], choices=["validation", "test"])
+    p.set_defaults(func=cmd_release)
 
     p = sub.add_parser("export", help="export a dataset folder to SPEED+ or BOP layout")
     p.add_argument("format", choices=["speedplus", "bop"])

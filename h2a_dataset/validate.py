@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .fileio import sha256_file
@@ -50,6 +51,28 @@ def _check_rows(rel: str, table, check_images: bool) -> list[str]:
                             problems.append(f"{rel} row {i}: {col} is {im.size}, width/height say {(w[i], h[i])}")
                 except Exception as exc:  # any decoder failure is a finding, not a crash
                     problems.append(f"{rel} row {i}: {col} does not decode ({type(exc).__name__})")
+    return problems
+
+
+def _check_withheld(rel: str, table) -> list[str]:
+    """A public release's withheld split: the answers must really be gone (null, or NaN / 0
+    inside fixed-size lists, see generator/release.py)."""
+    from .scoring import HIDDEN_COLUMNS
+
+    problems = []
+    for c in HIDDEN_COLUMNS:
+        if c not in table.schema.names:
+            continue
+        col = table.column(c).combine_chunks()
+        if col.null_count == len(col):
+            continue
+        flat = col
+        while pa.types.is_fixed_size_list(flat.type):
+            flat = flat.flatten()
+        vals = np.asarray(flat.to_numpy(zero_copy_only=False), dtype=np.float64)
+        gone = np.isnan(vals) if pa.types.is_floating(flat.type) else vals == 0
+        if not (pa.types.is_fixed_size_list(col.type) and np.all(gone)):
+            problems.append(f"{rel}: column {c} should be withheld but holds values")
     return problems
 
 
@@ -105,7 +128,10 @@ def validate_dataset(root: Path, check_images: bool = True) -> list[str]:
             bad = [i for i, s in enumerate(table.column("split").to_pylist()) if s != m["split"]]
             for i in bad[:5]:
                 problems.append(f"{rel} row {i}: split column differs from the file's split {m['split']}")
-        if all(c in table.schema.names for c in ("q_cam_from_body", "t_cam_body_m", "target_distance_m")):
+        withheld = rec["split"] in manifest.get("labels_withheld", [])
+        if withheld:
+            problems += _check_withheld(rel, table)
+        elif all(c in table.schema.names for c in ("q_cam_from_body", "t_cam_body_m", "target_distance_m")):
             problems += _check_rows(rel, table, check_images)
         if m:
             key = (m["config"], m["split"])
