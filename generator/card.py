@@ -78,7 +78,7 @@ def write_card(cfg: DatasetConfig, out: Path, counts: dict, manifest: dict) -> P
     fields += [f"| `{k}` | {v[0]} | {v[2]} |" for k, v in PLAN_COLUMNS.items()]
     r, cam, sim = cfg.render, cfg.camera, cfg.simulation
     text = Template(TEMPLATE.read_text()).substitute(
-        yaml=y, name=cfg.name, bpy_version=manifest["versions"].get("bpy", "?"), samples=r.samples,
+        yaml=y, name=cfg.name, bpy_version=manifest["versions"].get("bpy", "?"), samples=r.samples, device=r.device,
         package_version=manifest["versions"]["h2a_dataset"], seed=cfg.seed,
         train_sun=", ".join(cfg.splits.train_sun_cases), eval_sun=", ".join(cfg.splits.eval_sun_cases),
         counts_table="\n".join(rows), load_path=os.path.basename(os.path.abspath(out)) or "h2a",

@@ -150,6 +150,16 @@ def _done(out: Path, shard: Shard) -> dict | None:
     return rec
 
 
+def _remove_stale_temporaries(out: Path, shards) -> None:
+    """Half-written files of a killed run, for the shards this run is about to redo (only
+    those: another job-array task may be writing its own shard right now)."""
+    for shard in shards:
+        dest = out / shard.relpath
+        if dest.parent.exists():
+            for tmp in dest.parent.glob(dest.name + ".*.tmp"):
+                tmp.unlink(missing_ok=True)
+
+
 def _prepare_out(cfg: DatasetConfig, out: Path, overwrite: bool) -> None:
     digest = config_digest(cfg)
     marker = out / STATE_DIR / "config.json"
@@ -199,6 +209,7 @@ def generate(cfg: DatasetConfig, out: Path, shard: int | None = None, num_shards
     else:
         todo_all = shards
     todo = [s for s in todo_all if _done(out, s) is None]
+    _remove_stale_temporaries(out, todo)
     n_frames = sum(len(s.rows) for s in todo)
     if progress:
         print(f"h2a generate: preset {cfg.name}, {table.num_rows} frames in {len(shards)} shards; "

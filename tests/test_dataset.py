@@ -141,3 +141,16 @@ def test_missing_bpy_gives_install_hint(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 2
     assert "pip install 'h2a-dataset[render]'" in r.stderr
+
+
+def test_a_half_written_shard_of_a_killed_run_is_cleaned_up(tiny_cfg, tmp_path):
+    # a kill during the Parquet write leaves '<shard>.<pid>.tmp'; the rerun must not leave it behind
+    out = tmp_path / "stale"
+    shards = shard_list(tiny_cfg, plan_frames(tiny_cfg))
+    generate(tiny_cfg, out, shard=0, progress=False)
+    stale = out / (shards[1].relpath + ".99999.tmp")
+    stale.parent.mkdir(parents=True, exist_ok=True)
+    stale.write_bytes(b"PAR1 half a shard")
+    generate(tiny_cfg, out, shard=1, progress=False)
+    assert not stale.exists()
+    assert validate_dataset(out)[0].startswith(str(out))  # still incomplete, nothing else broken
