@@ -59,6 +59,22 @@ def _preset(data: Path) -> str:
     return "unknown"
 
 
+def publish_figures(paths, prefix: str, doc: Path) -> list[str]:
+    """Copy run figures next to the doc (docs/figures/<prefix>_<name>) and return markdown
+    image links, so the committed page shows them instead of pointing into a scratch folder."""
+    import shutil
+
+    fig_dir = Path(doc).parent / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    links = []
+    for p in map(Path, paths):
+        if p.exists():
+            dest = fig_dir / f"{prefix}_{p.name}"
+            shutil.copy2(p, dest)
+            links.append(f"![{p.stem}](figures/{dest.name})")
+    return links
+
+
 def replace_section(doc: Path, body: str, start: str = START, end: str = END) -> None:
     text = doc.read_text() if doc.is_file() else "# Reproduction\n\n"
     block = f"{start}\n{body.rstrip()}\n{end}"
@@ -146,7 +162,7 @@ def _table3(a) -> None:
                      f"{f(r['paper_rmse_deg'])} | {f(r['train_mean_rmse_deg'])} |")
     lines += ["", "RMSE is wrap-aware (θ is an image-line angle, period 180°). The train-mean baseline predicts "
               "the circular mean of each config's train labels for every test frame.", "",
-              "Figures (Figs. 14-15 style): " + ", ".join(f"`{x}`" for x in figures)]
+              "Figures (Figs. 14-15 style, first 200 test frames):", ""] + publish_figures(figures, "table3", Path(a.doc))
     replace_section(Path(a.doc), "\n".join(lines))
     print("\n".join(lines))
 
@@ -277,9 +293,10 @@ def _table5(a) -> None:
         "instead of 750 and a few retraining epochs per partition step. The paper's testing-loss units are not "
         "stated (its values look like a sum over the test set with its own weights), so only the trend between "
         "columns is comparable. The point of the table is the pipeline: INQ to 4 and 2 bits, a genuinely packed "
-        "file, and the same evaluation for all three networks. Figures: "
-        + ", ".join(f"`{out / d}`" for d in ("eval-32bit", "inq-4bit/eval-test", "inq-2bit/eval-test")),
-    ]
+        "file, and the same evaluation for all three networks. Figures (conic test predictions, 32 / 4 / 2 bit):",
+        "",
+    ] + [link for b, d in ((32, "eval-32bit"), (4, "inq-4bit/eval-test"), (2, "inq-2bit/eval-test"))
+         for link in publish_figures([out / d / "fig14_conic_predictions.png"], f"table5_{b}bit", Path(a.doc))]
     replace_section(Path(a.doc), "\n".join(lines), T5_START, T5_END)
     print("\n".join(lines))
 
