@@ -116,6 +116,10 @@ class FrameDataset(Dataset):
     :class:`augment.Compose` applied with ``worker_rng(seed, epoch)`` (set :attr:`epoch`).
     """
 
+    #: Decoded images are kept in memory (per process) up to this many bytes: PNG decoding
+    #: costs as much as a training step of the small network, and every epoch repeats it.
+    CACHE_LIMIT_BYTES = 1 << 30
+
     def __init__(self, ds, input_size: tuple[int, int], channels: int = 3, augment=None, seed: int = 0):
         keep = [c for c in ("image", "target_distance_m") if c in ds.column_names]
         self.labels_deg = labels_array(ds)
@@ -126,17 +130,31 @@ class FrameDataset(Dataset):
         self.augment = augment
         self.seed = int(seed)
         self.epoch = 0
+        self._cache: dict[int, tuple[np.ndarray, float | None]] = {}
+        self._cache_bytes = 0
 
     def __len__(self) -> int:
         return len(self.targets)
 
-    def __getitem__(self, i: int):
-        row = self.ds[int(i)]
+    def _decoded(self, i: int) -> tuple[np.ndarray, float | None]:
+        hit = self._cache.get(i)
+        if hit is not None:
+            return hit
+        row = self.ds[i]
         img = row["image"]
+        arr = np.asarray(img.convert("RGB" if self.channels == 3 else "L")) if hasattr(img, "convert") else np.asarray(img)
+        item = (arr, row.get("target_distance_m"))
+        if self._cache_bytes + arr.nbytes <= self.CACHE_LIMIT_BYTES:
+            self._cache[i] = item
+            self._cache_bytes += arr.nbytes
+        return item
+
+    def __getitem__(self, i: int):
+        img, distance = self._decoded(int(i))
         if self.augment is not None:
             from .augment import worker_rng
 
-            img = self.augment(img, distance_m=row.get("target_distance_m"), rng=worker_rng(self.seed, self.epoch))
+            img = self.augment(img, distance_m=distance, rng=worker_rng(self.seed, self.epoch))
         return image_to_tensor(img, self.input_size, self.channels), self.targets[i], int(i)
 
 

@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--input-size", type=int, default=64)
     p.add_argument("--base-width", type=int, default=32)
-    p.add_argument("--steps", type=int, default=8)
+    p.add_argument("--steps", type=int, default=0, help="steps per epoch (0 = whole epoch, so epoch 2 reads cached images)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--workers", type=int, default=0)
     p.add_argument("--augment", action=argparse.BooleanOptionalAction, default=False)
@@ -57,12 +57,13 @@ def main(argv=None) -> int:
     path, bare, infer = [], [], []
     for r in range(a.repeats):
         with tempfile.TemporaryDirectory() as tmp:
-            res = train(TrainConfig(data=a.data, config=a.config, epochs=1, batch_size=n, input_size=a.input_size,
+            # two epochs; the second is the steady state (torch warmed up, decoded images cached)
+            res = train(TrainConfig(data=a.data, config=a.config, epochs=2, batch_size=n, input_size=a.input_size,
                                     base_width=a.base_width, workers=a.workers, augment=a.augment, seed=r,
-                                    out=tmp, progress=False, max_steps_per_epoch=a.steps),
+                                    out=tmp, progress=False, max_steps_per_epoch=a.steps or None),
                         dataset_dict=dsd, log=lambda s: None)
         path.append(res["history"][-1]["images_per_s"])
-        steps = min(a.steps, -(-len(fds) // n))
+        steps = min(a.steps or len(fds) // n, -(-len(fds) // n))
         model = PoseNet(size, base_width=a.base_width, seed=r)
         opt = torch.optim.Adam(model.parameters(), lr=1e-3)
         model.train()
