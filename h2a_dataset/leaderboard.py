@@ -26,7 +26,7 @@ from typing import Any, Sequence
 from urllib.parse import quote, urlsplit
 
 from .schema import CONFIGS
-from .scoring import RESULT_FORMAT
+from .scoring import RESULT_FORMAT, _nonneg_int
 
 __all__ = [
     "BOARD_FORMAT",
@@ -390,16 +390,6 @@ def render_markdown(entries: Sequence[dict]) -> str:
 # --------------------------------------------------------------------------------------------
 # CLI
 # --------------------------------------------------------------------------------------------
-
-
-def _nonneg_int(s: str) -> int:
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {s!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0: {s!r}")
-    return v
 
 
 def _parser() -> argparse.ArgumentParser:
