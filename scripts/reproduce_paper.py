@@ -289,7 +289,7 @@ def _table5(a) -> None:
                      f"| {PAPER_SIZES_MB[b]} MB |")
     lines += [
         "",
-        "**Caveat.** This is a budget run, not the paper's: a mini dataset, a narrow network, tens of epochs "
+        "**Caveat.** This is a budget run, not the paper's: a small CPU-sized dataset, a narrow network, tens of epochs "
         "instead of 750 and a few retraining epochs per partition step. The paper's testing-loss units are not "
         "stated (its values look like a sum over the test set with its own weights), so only the trend between "
         "columns is comparable. The point of the table is the pipeline: INQ to 4 and 2 bits, a genuinely packed "
