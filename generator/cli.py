@@ -170,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("-q", "--quiet", action="store_true")
             p.set_defaults(func=cmd_generate)
         else:
-            p.add_argument("--epochs", type=int, default=12, help="baseline training epochs; 0 = render only [12]")
+            p.add_argument("--epochs", type=int, default=30, help="baseline training epochs; 0 = render only [30]")
             p.add_argument("--run-dir", default="runs/demo", help="training run folder [runs/demo]")
             p.add_argument("--workers", type=int, default=1, help="local render processes [1]")
             p.add_argument("-q", "--quiet", action="store_true")
