@@ -76,7 +76,8 @@ def cmd_demo(args) -> int:
                       + (["--no-progress"] if args.quiet else []))
     if code:
         return code
-    return evaluate_main(["--checkpoint", str(run / "last"), "--data", str(out), "--config", "all",
+    best = run / "best" if (run / "best.json").exists() else run / "last"  # chosen on validation, not test
+    return evaluate_main(["--checkpoint", str(best), "--data", str(out), "--config", "all",
                           "--split", "test", "--out", str(run / "eval-test")])
 
 

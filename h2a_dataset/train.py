@@ -362,10 +362,19 @@ def train(cfg: TrainConfig | None = None, *, dataset_dict=None, log: Callable[[s
                                       for k, v in metrics.items()))
         extra = {"train_config": {**asdict(cfg), "resume": False}, "history": history,
                  "train_mean_deg": train_mean, "augment": aug_note, "device": str(device)}
-        for stem in (run / f"epoch-{epoch + 1:03d}", run / "last"):  # tensors are copied to CPU there
+        stems = [run / f"epoch-{epoch + 1:03d}", run / "last"]
+        if _val_score(metrics) <= min(_val_score(h) for h in history):
+            stems.append(run / "best")  # early stopping on the validation block (sun C, before the test block)
+        for stem in stems:  # tensors are copied to CPU there
             save_checkpoint(stem, model, epoch=epoch + 1, metrics=metrics, optimizer=opt, extra=extra)
     return {"run_dir": run, "epoch": max(start, len(history) and history[-1]["epoch"]), "history": history,
             "model": model, "images_per_s": ips}
+
+
+def _val_score(metrics: dict) -> float:
+    """Mean validation RMSE of θ_in and θ_out (inf without a validation split)."""
+    vals = [metrics.get("val_rmse_theta_in_deg"), metrics.get("val_rmse_theta_out_deg")]
+    return float(np.mean(vals)) if all(v is not None for v in vals) else float("inf")
 
 
 # ------------------------------------------------------------------------------------ evaluation

@@ -117,3 +117,17 @@ def test_corrupt_or_foreign_checkpoint_is_a_clear_error(tmp_path, tiny_dataset, 
 
 def test_train_cli_parses_and_rejects_bad_values(tmp_path, tiny_dataset):
     assert train_main(["--data", str(tiny_dataset), "--epochs", "0", "--out", str(tmp_path), "--no-progress"]) == 2
+
+
+def test_best_checkpoint_follows_the_validation_score(tiny_dataset, tmp_path):
+    import json
+
+    from h2a_dataset.train import TrainConfig, _val_score, train
+
+    res = train(TrainConfig(data=str(tiny_dataset), config="all", epochs=3, batch_size=8, input_size=32,
+                            base_width=8, out=str(tmp_path / "run"), progress=False, augment=False),
+                log=lambda s: None)
+    hist = res["history"]
+    best_epoch = min(range(len(hist)), key=lambda i: (_val_score(hist[i]), -i)) + 1
+    side = json.loads((tmp_path / "run" / "best.json").read_text())
+    assert side["epoch"] == best_epoch
