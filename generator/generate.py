@@ -199,6 +199,8 @@ def generate(cfg: DatasetConfig, out: Path, shard: int | None = None, num_shards
     _prepare_out(cfg, out, overwrite)
     table = plan_frames(cfg)
     shards = shard_list(cfg, table)
+    # the expected shards, so `h2a validate` can name the missing ones without the generator
+    atomic_write_text(out / STATE_DIR / "shards.json", json.dumps([s.relpath for s in shards]))
     if num_shards is not None and num_shards != len(shards):
         raise GenerateError(f"--num-shards {num_shards} does not match this config, which has {len(shards)} shards "
                             f"(0..{len(shards) - 1})")

@@ -161,12 +161,16 @@ def validate_dataset(root: Path, check_images: bool = True) -> list[str]:
 
 
 def _missing_text(root: Path, state: dict) -> str:
-    try:
-        from generator.config import load_config
-        from generator.generate import _done, shard_list
-        from generator.plan import plan_frames
-    except ImportError:
-        return "shards still missing (install the generator to list them)"
-    cfg = load_config(state["config"])
-    missing = [s.relpath for s in shard_list(cfg, plan_frames(cfg)) if _done(root, s) is None]
+    """Missing shards of an unfinished generation, from the shard list the generator wrote
+    (.h2a/shards.json) and its per-shard completion records."""
+    listing = root / ".h2a" / "shards.json"
+    if not listing.exists():
+        return "shards still missing (no shard list: rerun `h2a generate` to resume)"
+    expected = json.loads(listing.read_text())
+    done = set()
+    for rec_path in (root / ".h2a" / "shards").glob("*.json"):
+        rec = json.loads(rec_path.read_text())
+        if (root / rec["path"]).exists():
+            done.add(rec["path"])
+    missing = [p for p in expected if p not in done]
     return f"{len(missing)} shard(s) missing: " + ", ".join(missing)
