@@ -44,7 +44,7 @@ from .inq import ALLOWED_BITS, INQ, SCHEDULES, check_bits, is_on_levels, quantiz
 from .loss import LossSchedule, pose_loss
 from .model import PoseNet, normalise_targets
 from .packing import PackingError, describe_packed, load_packed_model, pack_model
-from .train import (FrameDataset, _device, _drop_eclipse, _loader, _make_augment, labels_array, predict,
+from .train import (FrameDataset, resolve_device, drop_eclipse, make_loader, make_augment, labels_array, predict,
                     table3_metrics, train_mean_prediction, write_evaluation)
 
 __all__ = [
@@ -171,7 +171,7 @@ def evaluate_model(model: PoseNet, dsd, config: str, split: str = "test", *, bat
     """
     if split not in dsd:
         raise QuantizeError(f"dataset config {config} has no {split!r} split (has {sorted(dsd)})")
-    ds = _drop_eclipse(dsd[split])
+    ds = drop_eclipse(dsd[split])
     fds = FrameDataset(ds, model.input_size, model.in_channels)
     pred = predict(model, fds, batch_size=batch_size, device=device)
     true = fds.labels_deg
@@ -188,7 +188,7 @@ def evaluate_model(model: PoseNet, dsd, config: str, split: str = "test", *, bat
         configs = list(ds["tumble"]) if "tumble" in ds.column_names else [config] * len(ds)
         train_means = {}
         if "train" in dsd:
-            tr = _drop_eclipse(dsd["train"])
+            tr = drop_eclipse(dsd["train"])
             tc = np.asarray(list(tr["tumble"]) if "tumble" in tr.column_names else [config] * len(tr), dtype=object)
             tl = labels_array(tr)
             for name in set(configs):
@@ -231,7 +231,7 @@ def quantize(cfg: QuantizeConfig | None = None, *, dataset_dict=None, log: Calla
     log = log or (lambda s: print(s, file=sys.stderr))
     _check(cfg)
     t_start = time.perf_counter()
-    device = _device(cfg.device)
+    device = resolve_device(cfg.device)
     out = Path(cfg.out)
     ck = load_checkpoint(cfg.checkpoint)  # CheckpointError on a foreign / corrupt checkpoint
     model = ck.model
@@ -239,8 +239,8 @@ def quantize(cfg: QuantizeConfig | None = None, *, dataset_dict=None, log: Calla
     dsd = dataset_dict if dataset_dict is not None else load_dataset(cfg.data, cfg.config)
     if "train" not in dsd:
         raise QuantizeError(f"{cfg.data} config {cfg.config} has no train split")
-    aug, aug_note = _make_augment(cfg.augment)
-    train_ds = FrameDataset(_drop_eclipse(dsd["train"]), model.input_size, model.in_channels, augment=aug,
+    aug, aug_note = make_augment(cfg.augment)
+    train_ds = FrameDataset(drop_eclipse(dsd["train"]), model.input_size, model.in_channels, augment=aug,
                             seed=cfg.seed)
     if len(train_ds) == 0:
         raise QuantizeError(f"{cfg.data} config {cfg.config}: empty train split")
@@ -293,7 +293,7 @@ def quantize(cfg: QuantizeConfig | None = None, *, dataset_dict=None, log: Calla
                 for g in opt.param_groups:
                     g["lr"] = lr
                 train_ds.epoch = epoch_global
-                loader = _loader(train_ds, cfg.batch_size, True, cfg.workers, cfg.seed, epoch_global, pin)
+                loader = make_loader(train_ds, cfg.batch_size, True, cfg.workers, cfg.seed, epoch_global, pin)
                 model.train()
                 t0, seen, total = time.perf_counter(), 0, 0.0
                 for it, (x, y, _) in enumerate(loader):
@@ -342,8 +342,8 @@ def quantize(cfg: QuantizeConfig | None = None, *, dataset_dict=None, log: Calla
     packed_path = out / f"model-{cfg.bits}bit.h2aq"
     pack_model(fq_model, cfg.bits, packed_path, n1=inq, state_dict=fq_state)
     packed = load_packed_model(packed_path)
-    test_ds = _drop_eclipse(dsd["test"]) if "test" in dsd else None
-    probe_src = test_ds if test_ds is not None and len(test_ds) else _drop_eclipse(dsd["train"])
+    test_ds = drop_eclipse(dsd["test"]) if "test" in dsd else None
+    probe_src = test_ds if test_ds is not None and len(test_ds) else drop_eclipse(dsd["train"])
     probe = FrameDataset(probe_src, model.input_size, model.in_channels)
     xb = torch.stack([probe[i][0] for i in range(min(len(probe), cfg.batch_size))])
     with torch.no_grad():

@@ -102,7 +102,7 @@ def labels_array(ds) -> np.ndarray:
     return np.concatenate([np.stack(cols, axis=-1), quad], axis=-1)
 
 
-def _drop_eclipse(ds):
+def drop_eclipse(ds):
     if "in_eclipse" not in ds.column_names:
         return ds
     ecl = np.asarray(list(ds["in_eclipse"]), dtype=bool)
@@ -170,13 +170,13 @@ def _epoch_generator(seed: int, epoch: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(seed) * 1_000_003 + int(epoch))
 
 
-def _loader(dataset, batch_size: int, shuffle: bool, workers: int, seed: int, epoch: int, pin: bool):
+def make_loader(dataset, batch_size: int, shuffle: bool, workers: int, seed: int, epoch: int, pin: bool):
     return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=workers,
                       generator=_epoch_generator(seed, epoch), worker_init_fn=_seed_worker,
                       pin_memory=pin, drop_last=False, persistent_workers=False)
 
 
-def _make_augment(enabled: bool):
+def make_augment(enabled: bool):
     """(augment or None, reason string)."""
     if not enabled:
         return None, "disabled"
@@ -246,7 +246,7 @@ class TrainConfig:
     max_steps_per_epoch: int | None = None
 
 
-def _device(name: str) -> torch.device:
+def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
@@ -296,17 +296,17 @@ def train(cfg: TrainConfig | None = None, *, dataset_dict=None, log: Callable[[s
     log = log or (lambda s: print(s, file=sys.stderr))
     if cfg.epochs < 1 or cfg.batch_size < 1 or cfg.lr <= 0 or cfg.workers < 0:
         raise ValueError(f"epochs, batch_size >= 1, lr > 0, workers >= 0 required, got {cfg}")
-    device = _device(cfg.device)
+    device = resolve_device(cfg.device)
     run = Path(cfg.out)
     dsd = dataset_dict if dataset_dict is not None else load_dataset(cfg.data, cfg.config)
     if "train" not in dsd:
         raise ValueError(f"{cfg.data} config {cfg.config} has no train split")
     size = (cfg.input_size, cfg.input_size)
-    aug, aug_note = _make_augment(cfg.augment)
+    aug, aug_note = make_augment(cfg.augment)
     if cfg.augment and aug is None:
         log(f"h2a train: augmentation requested but {aug_note}; training without it")
-    train_ds = FrameDataset(_drop_eclipse(dsd["train"]), size, augment=aug, seed=cfg.seed)
-    val_ds = FrameDataset(_drop_eclipse(dsd["validation"]), size) if "validation" in dsd else None
+    train_ds = FrameDataset(drop_eclipse(dsd["train"]), size, augment=aug, seed=cfg.seed)
+    val_ds = FrameDataset(drop_eclipse(dsd["validation"]), size) if "validation" in dsd else None
 
     model = PoseNet(input_size=size, in_channels=3, base_width=cfg.base_width, seed=cfg.seed)
     model.to(device)
@@ -327,7 +327,7 @@ def train(cfg: TrainConfig | None = None, *, dataset_dict=None, log: Callable[[s
     for epoch in range(start, cfg.epochs):
         weights = schedule.weights(epoch, cfg.epochs)
         train_ds.epoch = epoch
-        loader = _loader(train_ds, cfg.batch_size, True, cfg.workers, cfg.seed, epoch, pin)
+        loader = make_loader(train_ds, cfg.batch_size, True, cfg.workers, cfg.seed, epoch, pin)
         model.train()
         t0, seen, total = time.perf_counter(), 0, 0.0
         bar = None
@@ -355,7 +355,7 @@ def train(cfg: TrainConfig | None = None, *, dataset_dict=None, log: Callable[[s
         metrics = {"epoch": epoch + 1, "train_loss": total / max(seen, 1), "images_per_s": ips,
                    "epoch_s": elapsed, "alpha": weights[0], "beta": weights[1], "gamma": weights[2]}
         if val_ds is not None and len(val_ds):
-            metrics.update(_validate(model, _loader(val_ds, cfg.batch_size, False, cfg.workers, cfg.seed, 0, pin),
+            metrics.update(_validate(model, make_loader(val_ds, cfg.batch_size, False, cfg.workers, cfg.seed, 0, pin),
                                      weights, device, cfg.wrap_image_angles))
         history.append(metrics)
         log("h2a train: " + "  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
@@ -475,14 +475,14 @@ def evaluate(checkpoint, data, config: str = "all", split: str = "test", out=Non
     dsd = dataset_dict if dataset_dict is not None else load_dataset(data, config)
     if split not in dsd:
         raise ValueError(f"{data} config {config} has no {split!r} split (has {sorted(dsd)})")
-    ds = _drop_eclipse(dsd[split])
+    ds = drop_eclipse(dsd[split])
     fds = FrameDataset(ds, model.input_size, model.in_channels)
-    dev = _device(device)
+    dev = resolve_device(device)
     pred = predict(model, fds, batch_size=batch_size, device=dev)
     configs = list(ds["tumble"]) if "tumble" in ds.column_names else [config] * len(ds)
     train_means: dict[str, np.ndarray] = {}
     if "train" in dsd:
-        tr = _drop_eclipse(dsd["train"])
+        tr = drop_eclipse(dsd["train"])
         tl = labels_array(tr)
         tc = np.asarray(list(tr["tumble"]) if "tumble" in tr.column_names else [config] * len(tr), dtype=object)
         for name in set(configs):
